@@ -1,0 +1,114 @@
+"""The robot's controller core: one observation in, one command (and at decision points a status) out. No I/O.
+
+Rewards come only from the robot's own sensing: the arrival the world reports to it, and the avoidances of other
+robots it detects itself (laser proximity together with a visible colour marking).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_agent.behaviours import AVOID, DriveLimits, Laser, MotorState, approach
+from robot_agent.policies import Action, QLearning, RandomChoice, Static
+from world import protocol as wire
+from world.scenario import SINK, SOURCE, Scenario
+
+CONTROLLERS = ("vc", "random", "static")
+
+
+def actions_of(scenario: Scenario) -> list[Action]:
+    """Source then sink of circuit 1, then circuit 2, ...: the paper's four approach behaviours."""
+    ordered = sorted(scenario.beacons, key=lambda b: (b.circuit, b.role != SOURCE, b.id))
+    return [Action(i, b.id, b.circuit, b.role) for i, b in enumerate(ordered)]
+
+
+def make_policy(controller: str, scenario: Scenario, rng: np.random.Generator, circuit: int = 1,
+                q: np.ndarray | None = None):
+    actions = actions_of(scenario)
+    if controller == "vc":
+        p = scenario.learning
+        return QLearning(len(actions), p.alpha, p.gamma, p.epsilon, p.q_init, rng, q)
+    if controller == "random":
+        return RandomChoice(len(actions), rng)
+    if controller == "static":
+        return Static(actions, circuit)
+    raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
+
+
+@dataclass
+class Tally:
+    """What the robot has sensed and earned, for its status and for the reward since its last decision."""
+    cumulative_reward: float = 0.0
+    avoidances: int = 0
+    avoidances_since_decision: int = 0
+    decisions: int = 0
+    clear_ticks: int = 10 ** 9
+
+
+class Agent:
+    """Chooses a high-level approach behaviour at each arrival and drives it until the next one."""
+
+    def __init__(self, robot_id: str, scenario: Scenario, policy, rng: np.random.Generator):
+        self.robot_id = robot_id
+        self.scenario = scenario
+        self.policy = policy
+        self.rng = rng
+        self.actions = actions_of(scenario)
+        self.laser = Laser(scenario.laser.beams, scenario.laser.fov_deg)
+        self.limits = DriveLimits(scenario.robot.max_speed, scenario.robot.max_turn_rate,
+                                  scenario.avoidance.laser_proximity)
+        self.motor = MotorState()
+        self.tally = Tally()
+        self.action: Action | None = None
+        self.state = 0
+        self._positions = {b.id: (b.x, b.y) for b in scenario.beacons}
+        self._rearm_ticks = max(1, round(scenario.avoidance.rearm_seconds / scenario.clock.dt))
+
+    def applicable(self, carrying: bool) -> list[int]:
+        role = SINK if carrying else SOURCE
+        return [a.index for a in self.actions if a.role == role]
+
+    def step(self, obs: wire.Observation) -> tuple[wire.Command, wire.AgentStatus | None]:
+        status = None
+        if obs.arrival is not None or self.action is None or self.action.role != (SINK if obs.carrying else SOURCE):
+            status = self._decide(obs)
+        linear, angular, low_level = approach(obs, self.action.beacon_id, self._positions[self.action.beacon_id],
+                                              self.laser, self.limits, self.motor, self.rng)
+        self._count_avoidance(obs, low_level == AVOID)
+        command = wire.Command(obs.tick, obs.stamp_ns, self.robot_id, linear, angular, self.action.beacon_id,
+                               f"{self.action.name}: {low_level}")
+        return command, status
+
+    def _decide(self, obs: wire.Observation) -> wire.AgentStatus:
+        next_state = int(obs.carrying)
+        applicable = self.applicable(obs.carrying)
+        if obs.arrival is not None:
+            reward = obs.arrival[2] - self.scenario.learning.punishment * self.tally.avoidances_since_decision
+            self.tally.cumulative_reward += reward
+            if self.action is not None:
+                self.policy.update(self.state, self.action.index, reward, next_state, applicable)
+        self.tally.avoidances_since_decision = 0
+        self.tally.decisions += 1
+        self.state = next_state
+        self.action = self.actions[self.policy.choose(next_state, applicable)]
+        return self.status(obs.stamp_ns, obs.carrying)
+
+    def _count_avoidance(self, obs: wire.Observation, avoiding: bool) -> None:
+        marking_range = self.scenario.avoidance.marking_range
+        robot_close = any(blob[1] <= marking_range for blob in obs.blobs)
+        if avoiding and robot_close:
+            if self.tally.clear_ticks >= self._rearm_ticks:
+                self.tally.avoidances += 1
+                self.tally.avoidances_since_decision += 1
+            self.tally.clear_ticks = 0
+        else:
+            self.tally.clear_ticks += 1
+
+    def status(self, stamp_ns: int, carrying: bool) -> wire.AgentStatus:
+        return wire.AgentStatus(
+            stamp_ns=stamp_ns, robot_id=self.robot_id, controller=self.policy.name, carrying=carrying,
+            target=self.action.beacon_id if self.action else -1,
+            q_values=tuple(float(v) for v in self.policy.q.ravel()),
+            cumulative_reward=self.tally.cumulative_reward, avoidances=self.tally.avoidances,
+            decisions=self.tally.decisions)

@@ -1,0 +1,127 @@
+"""One robot as an OS process: subscribes to its own observations only, answers each with a command over Zenoh."""
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from robot_agent.agent import Agent, actions_of, make_policy
+from robot_agent.policies import load_qtable, save_qtable
+from tools.session import open_session, session_config
+from world import protocol as wire
+from world.scenario import from_dict
+
+log = logging.getLogger("vchain.agent")
+
+AGENT_LEASE_MS = 1000        # a hung agent is dropped by the world within about this long
+_SAVE_EVERY_SECONDS = 30.0
+
+
+@dataclass
+class AgentOptions:
+    robot_id: str
+    namespace: str = wire.DEFAULT_NAMESPACE
+    connect: tuple[str, ...] = ()
+    controller: str = "vc"
+    circuit: int = 1
+    seed: int = 0
+    qtable: Path | None = None          # start from this table
+    save_qtable: Path | None = None     # save here on exit, on SIGTERM and periodically
+    wait_seconds: float = 30.0          # for the world to come up
+    exit_on_world_loss: bool = False
+
+
+def agent_seed(seed: int, robot_id: str) -> np.random.SeedSequence:
+    return np.random.SeedSequence([seed, wire.robot_index(robot_id)])
+
+
+def fetch_config(session, keys: wire.Keys, wait_seconds: float) -> wire.WorldConfig:
+    """Ask the world's queryable for the map; a get before the world is up returns nothing, so retry."""
+    deadline = time.monotonic() + wait_seconds
+    while True:
+        for reply in session.get(keys.config, timeout=2.0):
+            if reply.ok is not None:
+                return wire.decode(reply.ok.payload.to_bytes(), wire.WorldConfig)
+        if time.monotonic() >= deadline:
+            raise TimeoutError(f"no world answered on {keys.config} within {wait_seconds:.0f} s")
+        time.sleep(0.2)
+
+
+def build_agent(options: AgentOptions, config: wire.WorldConfig) -> Agent:
+    scenario = from_dict(config.scenario)
+    policy_rng, motor_rng = (np.random.default_rng(s) for s in agent_seed(options.seed, options.robot_id).spawn(2))
+    q = load_qtable(options.qtable, actions_of(scenario)) if options.qtable else None
+    policy = make_policy(options.controller, scenario, policy_rng, options.circuit, q)
+    return Agent(options.robot_id, scenario, policy, motor_rng)
+
+
+def save(agent: Agent, path: Path | None) -> None:
+    if path is not None:
+        save_qtable(path, agent.robot_id, agent.actions, agent.policy.q, agent.tally.decisions)
+
+
+def run(options: AgentOptions, stop: threading.Event) -> int:
+    """Serve observations until the world's final tick, a stop request or (if asked) the world's loss."""
+    keys = wire.Keys(options.namespace)
+    config = session_config("client", connect=list(options.connect), lease_ms=AGENT_LEASE_MS)
+    with open_session(config, options.wait_seconds) as session:
+        agent = build_agent(options, fetch_config(session, keys, options.wait_seconds))
+        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        session.declare_subscriber(keys.obs(options.robot_id),
+                                   lambda sample: inbox.put(sample.payload.to_bytes()))
+        session.liveliness().declare_subscriber(
+            keys.alive_world, lambda sample: inbox.put(None) if sample.kind.name == "DELETE" else None)
+        block = zenoh.CongestionControl.BLOCK
+        cmd_pub = session.declare_publisher(keys.cmd(options.robot_id), congestion_control=block)
+        status_pub = session.declare_publisher(keys.status(options.robot_id), congestion_control=block)
+        # Subscribers first, token last: the world gives us a body only once we can hear it.
+        token = session.liveliness().declare_token(keys.alive_robot(options.robot_id))
+        try:
+            return serve(agent, inbox, cmd_pub, status_pub, options, stop)
+        finally:
+            save(agent, options.save_qtable)
+            token.undeclare()
+
+
+def serve(agent: Agent, inbox, cmd_pub, status_pub, options: AgentOptions, stop: threading.Event) -> int:
+    last_save = time.monotonic()
+    bad = 0
+    while not stop.is_set():
+        try:
+            payload = inbox.get(timeout=0.25)
+        except queue.Empty:
+            continue
+        if payload is None:
+            if options.exit_on_world_loss:
+                log.error("%s: the world went away; exiting as asked", agent.robot_id)
+                return 3
+            log.warning("%s: the world went away; waiting for it to come back", agent.robot_id)
+            continue
+        try:
+            obs = wire.decode(payload, wire.Observation)
+        except wire.ProtocolError as exc:
+            bad += 1
+            log.warning("%s: dropped a bad observation (%s) [%d so far]", agent.robot_id, exc, bad)
+            continue
+        if obs.final:
+            return 0
+        command, status = agent.step(obs)
+        cmd_pub.put(wire.encode(command))
+        if status is not None:
+            status_pub.put(wire.encode(status))
+        if time.monotonic() - last_save > _SAVE_EVERY_SECONDS:
+            save(agent, options.save_qtable)
+            last_save = time.monotonic()
+    return 0
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())

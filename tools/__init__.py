@@ -1,0 +1,1 @@
+"""Process entry points and tools: spawner, recorder, analysis, benchmarks, command line."""

@@ -1,0 +1,290 @@
+"""`vchain`: the command line. Each subcommand is a thin entry point that parses, validates and calls a run()."""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import threading
+from pathlib import Path
+
+from world import protocol as wire
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported as one line with exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr and exit status 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
+def robot_id(text: str) -> str:
+    if not wire.valid_robot_id(text):
+        raise argparse.ArgumentTypeError(f"robot ids look like r0, r1, ...; got {text!r}")
+    return text
+
+
+def namespace(text: str) -> str:
+    try:
+        return wire.check_namespace(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def endpoint(text: str) -> str:
+    proto, sep, rest = text.partition("/")
+    if not sep or proto not in ("tcp", "udp", "quic", "tls", "ws", "unixsock-stream") or not rest:
+        raise argparse.ArgumentTypeError(f"expected a Zenoh endpoint such as tcp/127.0.0.1:7447, got {text!r}")
+    return text
+
+
+def add_network(parser: argparse.ArgumentParser, listen: bool = False) -> None:
+    parser.add_argument("--namespace", type=namespace, default=wire.DEFAULT_NAMESPACE,
+                        help="prefix of every key, so that two runs never cross (default: %(default)s)")
+    parser.add_argument("--connect", type=endpoint, action="append", default=None, metavar="ENDPOINT",
+                        help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
+    if listen:
+        parser.add_argument("--listen", type=endpoint, action="append", default=None, metavar="ENDPOINT",
+                            help="Zenoh endpoint the world listens on (default: tcp/127.0.0.1:7447)")
+
+
+def add_duration(parser: argparse.ArgumentParser, default_seconds: float) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--sim-hours", type=positive_float, help="simulated hours to run")
+    group.add_argument("--sim-seconds", type=positive_float,
+                       help=f"simulated seconds to run (default: {default_seconds:g})")
+
+
+def sim_seconds(args, default_seconds: float) -> float:
+    if args.sim_hours:
+        return args.sim_hours * 3600.0
+    return args.sim_seconds or default_seconds
+
+
+def add_world_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", type=Path, help="scenario TOML file (default: the paper's world)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the world (default: %(default)s)")
+    parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                        help="lockstep: step when every robot answered (deterministic, fast); "
+                             "realtime: paced by the wall clock (default: %(default)s)")
+    parser.add_argument("--speed", type=positive_float, default=1.0,
+                        help="with --clock realtime: simulated seconds per wall second (default: %(default)s)")
+
+
+def add_agent_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--controller", choices=("vc", "random", "static"), default="vc",
+                        help="vc: Q-learning vacancy chains; random; static: one fixed circuit (default: %(default)s)")
+    parser.add_argument("--wait", type=positive_float, default=30.0,
+                        help="seconds to wait for the world to come up (default: %(default)s)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from tools import spawn
+
+    parser = Parser(prog="vchain", description="Multi-robot task allocation through vacancy chains "
+                    "(Dahl, Mataric, Sukhatme) as a distributed Zenoh system.")
+    parser.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
+
+    run = commands.add_parser("run", help="world, N agent processes and a recorder, with a summary at the end",
+                              description="Start the world, one OS process per robot and the recorder; print each "
+                              "robot's pid (kill -9 one to cause a breakdown); print the summary at the end.")
+    spawn.add_run_arguments(run)
+
+    world = commands.add_parser("world", help="the world process alone (a Zenoh router)",
+                                description="Simulate the arena; wait for --robots agents, then step.")
+    add_world_options(world)
+    add_duration(world, 3600.0)
+    world.add_argument("--robots", type=positive_int, default=1,
+                       help="agents to wait for before simulated time starts (default: %(default)s)")
+    world.add_argument("--wait-recorder", action="store_true", help="also wait for a recorder before starting")
+    add_network(world, listen=True)
+
+    agent = commands.add_parser("agent", help="one robot agent process",
+                                description="One robot: sees only its own observations and answers with commands.")
+    agent.add_argument("--id", type=robot_id, required=True, help="robot id, e.g. r3")
+    add_agent_options(agent)
+    agent.add_argument("--circuit", type=positive_int, default=1, help="with --controller static: the circuit")
+    agent.add_argument("--seed", type=int, default=0, help="random seed (combined with the id)")
+    agent.add_argument("--qtable", type=Path, help="start from this Q-table file")
+    agent.add_argument("--save-qtable", type=Path, help="save the Q-table here on exit, SIGTERM and every 30 s")
+    agent.add_argument("--exit-on-world-loss", action="store_true",
+                       help="exit with status 3 when the world disappears, instead of waiting for it")
+    add_network(agent)
+
+    agents = commands.add_parser("agents", help="spawn N agent processes (e.g. on a second machine)",
+                                 description="Start N robot agents as separate processes connected to a world.")
+    spawn.add_agents_arguments(agents)
+
+    record = commands.add_parser("record", help="record the namespace to MCAP", add_help=False)
+    record.add_argument("rest", nargs=argparse.REMAINDER)
+
+    analyze = commands.add_parser("analyze", help="summary of an MCAP recording",
+                                  description="Time in each h:l state, deliveries, performance, events.")
+    analyze.add_argument("recording", type=Path)
+    analyze.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    analyze.add_argument("--start", type=float, default=0.0, help="analyse from this simulated second")
+    analyze.add_argument("--end", type=float, default=None, help="analyse up to this simulated second")
+
+    values = commands.add_parser("set-values", help="change the task values of a running world",
+                                 description="e.g. vchain set-values circuit1=14 circuit2=17")
+    values.add_argument("assignments", nargs="+", metavar="circuitN=VALUE")
+    add_network(values)
+    return parser
+
+
+def parse_values(assignments: list[str], circuits: int) -> tuple[float, ...]:
+    values: dict[int, float] = {}
+    for item in assignments:
+        name, sep, number = item.partition("=")
+        if not sep or not name.startswith("circuit") or not name[7:].isdigit():
+            raise UsageError(f"expected circuitN=VALUE, got {item!r}")
+        try:
+            values[int(name[7:])] = float(number)
+        except ValueError:
+            raise UsageError(f"not a number in {item!r}") from None
+    if sorted(values) != list(range(1, circuits + 1)):
+        raise UsageError(f"give a value for each of circuit1..circuit{circuits}")
+    return tuple(values[c] for c in range(1, circuits + 1))
+
+
+def cmd_world(args) -> int:
+    from world import node
+    from world.scenario import ScenarioError, load
+    from tools.session import tcp_port_in_use
+
+    try:
+        scenario = load(args.scenario)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    listen = tuple(args.listen or ["tcp/127.0.0.1:7447"])
+    for ep in listen:
+        if tcp_port_in_use(ep):
+            raise UsageError(f"cannot listen on {ep}: the port is in use")
+    options = node.WorldOptions(scenario=scenario, seed=args.seed, namespace=args.namespace, listen=listen,
+                                connect=tuple(args.connect or ()), clock=args.clock, speed=args.speed,
+                                sim_seconds=sim_seconds(args, 3600.0), robots=args.robots,
+                                wait_recorder=args.wait_recorder)
+    stop = stop_on_signals()
+    loop = node.run(options, stop)
+    print(json.dumps({"ticks": loop.world.tick, "robots": loop.world.robot_ids, "rejected": loop.rejects.total,
+                      "published": sum(loop.published.values())}), file=sys.stderr)
+    return 0
+
+
+def cmd_agent(args) -> int:
+    from robot_agent import node
+    from robot_agent.policies import QTableError
+
+    if args.qtable is not None and not args.qtable.is_file():
+        raise UsageError(f"{args.qtable}: no such Q-table file")
+    if args.save_qtable is not None and not args.save_qtable.parent.is_dir():
+        raise UsageError(f"{args.save_qtable.parent}: no such directory for --save-qtable")
+    options = node.AgentOptions(
+        robot_id=args.id, namespace=args.namespace, connect=tuple(args.connect or ["tcp/127.0.0.1:7447"]),
+        controller=args.controller, circuit=args.circuit, seed=args.seed, qtable=args.qtable,
+        save_qtable=args.save_qtable, wait_seconds=args.wait, exit_on_world_loss=args.exit_on_world_loss)
+    stop = stop_on_signals()
+    try:
+        return node.run(options, stop)
+    except QTableError as exc:
+        raise UsageError(str(exc)) from None
+    except TimeoutError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def cmd_analyze(args) -> int:
+    from tools.recorder import RecordingError
+    from tools.analysis import format_table, read_events, summarize
+
+    try:
+        events = read_events(args.recording)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    summary = summarize(events, start_s=args.start, end_s=args.end)
+    print(json.dumps(summary.to_json(), indent=1) if args.json else format_table(summary))
+    return 0
+
+
+def cmd_set_values(args) -> int:
+    from tools.session import SessionError, open_session, session_config
+
+    keys = wire.Keys(args.namespace)
+    config = session_config("client", connect=list(args.connect or ["tcp/127.0.0.1:7447"]))
+    with open_session(config, 5.0) as session:
+        circuits = None
+        for reply in session.get(keys.config, timeout=5.0):
+            if reply.ok is not None:
+                circuits = len(wire.decode(reply.ok.payload.to_bytes(), wire.WorldConfig).values)
+        if circuits is None:
+            raise UsageError(f"no world answered on namespace {args.namespace!r}")
+        request = wire.SetValues(parse_values(args.assignments, circuits))
+        for reply in session.get(keys.set_values, payload=wire.encode(request), timeout=5.0):
+            if reply.ok is not None:
+                answer = wire.decode(reply.ok.payload.to_bytes(), wire.ValuesReply)
+                if not answer.accepted:
+                    raise UsageError(f"the world refused: {answer.error}")
+                print("values set: " + ", ".join(f"circuit{i + 1}={v:g}" for i, v in enumerate(answer.values)))
+                return 0
+    raise UsageError("the world did not answer the value change")
+
+
+def stop_on_signals() -> threading.Event:
+    import signal
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "record":
+        from tools import recorder
+        return recorder.main(argv[1:])
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from tools import spawn
+    from tools.session import SessionError
+
+    handlers = {"run": spawn.cmd_run, "world": cmd_world, "agent": cmd_agent, "agents": spawn.cmd_agents,
+                "analyze": cmd_analyze, "set-values": cmd_set_values}
+    try:
+        return handlers[args.command](args)
+    except (UsageError, SessionError) as exc:
+        print(f"vchain {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

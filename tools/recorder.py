@@ -1,0 +1,409 @@
+"""The MCAP recorder: logs every message of one run (`<ns>/**`) byte for byte, one channel per key,
+with JSON Schemas named after the protocol types and log times on one simulated-time clock."""
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import signal
+import sys
+import threading
+import time
+import types
+import typing
+import warnings
+from dataclasses import fields
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+from mcap.records import Channel, Chunk, Footer, Header, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from tools.session import DEFAULT_ENDPOINT, SessionError, open_session, session_config
+from world import protocol
+from world.protocol import DEFAULT_NAMESPACE, Keys, ProtocolError
+
+# 2024-01-01T00:00:00Z. Simulated time starts near 0; shifting it to a plausible wall-clock date keeps
+# Foxglove from mixing "near zero" and wall-clock times, and every channel shares this one clock.
+RECORDING_EPOCH_NS = 1_704_067_200 * 1_000_000_000
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_MAX_LOG_TIME = (1 << 64) - 1
+
+FLUSH_EVERY_MESSAGES = 100     # a writer killed with -9 loses at most this many messages ...
+FLUSH_INTERVAL_SECONDS = 1.0   # ... or this much wall time, whichever comes first
+CHUNK_SIZE_BYTES = 256 * 1024  # an upper bound only: flushes close chunks long before this
+STOP_QUIET_SECONDS = 0.25      # on stop, keep receiving until the subscriber was silent this long ...
+STOP_LINGER_LIMIT_SECONDS = 2.0  # ... but never longer than this, so a flood cannot prevent exit
+
+
+class RecordingError(Exception):
+    """A file that cannot be read as a recording at all (missing, empty, not MCAP)."""
+
+
+class TruncatedRecordingWarning(UserWarning):
+    """read_recording hit the end of an unfinished or damaged file; messages up to there were yielded."""
+
+
+# ---------------------------------------------------------------- schemas
+_FLOAT32_BYTES = {
+    "type": "string",
+    "contentEncoding": "base64",
+    "contentMediaType": "application/octet-stream",
+    "description": "float32 little-endian bytes (msgpack bin on the wire; base64 when shown as JSON)",
+}
+_SCALARS = {bool: {"type": "boolean"}, int: {"type": "integer"}, float: {"type": "number"},
+            str: {"type": "string"}, dict: {"type": "object"}, bytes: _FLOAT32_BYTES,
+            np.ndarray: _FLOAT32_BYTES, type(None): {"type": "null"}}
+
+
+def _type_schema(annotation: Any) -> dict:
+    """JSON Schema of one field annotation (the subset the protocol uses: scalars, tuples, optionals)."""
+    if annotation in _SCALARS:
+        return dict(_SCALARS[annotation])
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (types.UnionType, typing.Union):
+        return {"anyOf": [_type_schema(arg) for arg in args]}
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return {"type": "array", "items": _type_schema(args[0])}
+        if len(set(args)) == 1:
+            return {"type": "array", "items": _type_schema(args[0]), "minItems": len(args), "maxItems": len(args)}
+        return {"type": "array", "prefixItems": [_type_schema(arg) for arg in args],
+                "minItems": len(args), "maxItems": len(args)}
+    raise TypeError(f"no JSON Schema for annotation {annotation!r}")
+
+
+def json_schema(message_cls: type) -> dict:
+    """The JSON Schema of a protocol message as it is on the wire: its fields plus the 'v' and 'type' tags."""
+    hints = typing.get_type_hints(message_cls, vars(protocol))
+    properties = {"v": {"const": protocol.PROTOCOL_VERSION, "description": "protocol version"},
+                  "type": {"const": message_cls.__name__, "description": "message type"}}
+    for field in fields(message_cls):
+        properties[field.name] = _type_schema(hints[field.name])
+    schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": message_cls.__name__,
+              "type": "object", "properties": properties, "required": list(properties)}
+    if message_cls.__doc__ and not message_cls.__doc__.startswith(message_cls.__name__ + "("):
+        schema["description"] = message_cls.__doc__.strip()  # skip the docstring dataclass makes up
+    return schema
+
+
+# ---------------------------------------------------------------- writing
+class RecordingWriter:
+    """An MCAP file of raw payloads, one msgpack channel per key, flushed often enough to survive kill -9."""
+
+    def __init__(self, path: Path | str, *, flush_every: int = FLUSH_EVERY_MESSAGES,
+                 flush_interval: float = FLUSH_INTERVAL_SECONDS, chunk_size: int = CHUNK_SIZE_BYTES,
+                 compression: CompressionType = CompressionType.ZSTD, metadata: dict[str, str] | None = None):
+        self.path = Path(path)
+        self.counts: dict[str, int] = {}
+        self.undecodable = 0
+        self._flush_every = flush_every
+        self._flush_interval = flush_interval
+        self._file = open(self.path, "wb")
+        self._mcap = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self._mcap.start(library="vchain recorder")
+        self._mcap.add_metadata("vchain", {"epoch_ns": str(RECORDING_EPOCH_NS),
+                                           "protocol_version": str(protocol.PROTOCOL_VERSION),
+                                           **(metadata or {})})
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._last_log_time = RECORDING_EPOCH_NS
+        self._unflushed = 0
+        self._last_flush = time.monotonic()
+        self._finished = False
+        self.flush()  # the header alone already makes a readable (empty) recording
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.finish()
+
+    def write(self, key: str, payload: bytes) -> None:
+        """Append one payload as received; a payload that does not decode is kept and counted."""
+        if self._finished:
+            raise ValueError("write to a finished recording")
+        payload = bytes(payload)
+        try:
+            decoded = protocol.decode(payload)
+        except ProtocolError:
+            decoded = None
+            self.undecodable += 1
+        log_time = self._log_time_of(decoded)
+        sequence = self.counts.get(key, 0)
+        self._mcap.add_message(self._channel_for(key, decoded), log_time=log_time, data=payload,
+                               publish_time=log_time, sequence=sequence & 0xFFFFFFFF)
+        self.counts[key] = sequence + 1
+        self._unflushed += 1
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        """Flush when enough messages or enough time went by; call it also while idle."""
+        if self._unflushed and (self._unflushed >= self._flush_every
+                                or time.monotonic() - self._last_flush >= self._flush_interval):
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the current chunk and hand everything to the OS: after this a kill -9 loses nothing."""
+        self._mcap.flush()  # finalizes the chunk in progress and flushes the file object
+        self._unflushed = 0
+        self._last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        """Write the summary and index so the file is a complete MCAP; a second call does nothing."""
+        if self._finished:
+            return
+        self._finished = True
+        try:
+            self._mcap.finish()
+        finally:
+            self._file.close()
+
+    def _log_time_of(self, decoded: Any) -> int:
+        stamp_ns = getattr(decoded, "stamp_ns", None)
+        if stamp_ns is not None:
+            self._last_log_time = min(max(RECORDING_EPOCH_NS + stamp_ns, 0), _MAX_LOG_TIME)
+        return self._last_log_time  # messages without a stamp sit at the last time seen
+
+    def _channel_for(self, key: str, decoded: Any) -> int:
+        # One channel per key: its schema comes from the first payload seen on it (0 = no schema).
+        channel_id = self._channels.get(key)
+        if channel_id is None:
+            schema_id = 0 if decoded is None else self._schema_for(type(decoded))
+            channel_id = self._mcap.register_channel(key, MessageEncoding.MessagePack, schema_id)
+            self._channels[key] = channel_id
+        return channel_id
+
+    def _schema_for(self, message_cls: type) -> int:
+        name = message_cls.__name__
+        if name not in self._schemas:
+            data = json.dumps(json_schema(message_cls), indent=1).encode()
+            self._schemas[name] = self._mcap.register_schema(name, SchemaEncoding.JSONSchema, data)
+        return self._schemas[name]
+
+
+# ---------------------------------------------------------------- recording from Zenoh
+def _enqueue_into(inbox: queue.Queue) -> Callable[[Any], None]:
+    import zenoh
+
+    def on_sample(sample) -> None:
+        # Runs on a Zenoh thread: copy the bytes out and return; the writer loop does the rest.
+        if sample.kind == zenoh.SampleKind.PUT:
+            inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+    return on_sample
+
+
+def _write_pending(inbox: queue.Queue, writer: RecordingWriter, wait: float) -> int:
+    """Write whatever is queued, waiting up to `wait` seconds for the first item; returns how many."""
+    written = 0
+    try:
+        item = inbox.get(timeout=wait) if wait > 0 else inbox.get_nowait()
+        while True:
+            writer.write(*item)
+            written += 1
+            item = inbox.get_nowait()
+    except queue.Empty:
+        return written
+
+
+def _write_until_stopped(inbox: queue.Queue, writer: RecordingWriter, stop: threading.Event) -> None:
+    while not stop.is_set():
+        _write_pending(inbox, writer, wait=0.1)
+        writer.maybe_flush()  # also when idle, so the last messages are durable within a second
+
+
+def _write_until_quiet(inbox: queue.Queue, writer: RecordingWriter) -> None:
+    # A put with BLOCK returns once queued, not delivered: without this wait a recorder stopped right
+    # after a 20,000-message burst lost up to 30% of it. Stop only after a short silence.
+    deadline = time.monotonic() + STOP_LINGER_LIMIT_SECONDS
+    while time.monotonic() < deadline and _write_pending(inbox, writer, wait=STOP_QUIET_SECONDS):
+        pass
+
+
+def record(output: Path, namespace: str, connect: list[str], stop: threading.Event,
+           wait_seconds: float = 30.0, on_ready: Callable[[], None] | None = None) -> dict[str, int]:
+    """Record `<namespace>/**` into `output` until `stop` is set; returns messages per key.
+
+    Raises SessionError when no router answers within `wait_seconds`, OSError when `output` cannot be written.
+    """
+    keys = Keys(namespace)
+    inbox: queue.Queue = queue.Queue()
+    with open_session(session_config("client", connect=connect), wait_seconds) as session:
+        with RecordingWriter(output, metadata={"namespace": namespace}) as writer:
+            subscriber = session.declare_subscriber(keys.everything, _enqueue_into(inbox))
+            # Only now announce ourselves: the world waits for this token before stepping.
+            token = session.liveliness().declare_token(keys.alive_recorder)
+            try:
+                if on_ready is not None:
+                    on_ready()
+                _write_until_stopped(inbox, writer, stop)
+            finally:
+                token.undeclare()
+                _write_until_quiet(inbox, writer)
+                subscriber.undeclare()
+                _write_pending(inbox, writer, wait=0)
+    return dict(writer.counts)
+
+
+# ---------------------------------------------------------------- reading
+def read_recording(path: Path | str) -> Iterator[tuple[str, int, bytes]]:
+    """Yield (topic, log_time_ns, payload) in file order.
+
+    Reads finished files and unfinished ones (writer killed): for the latter every complete chunk is
+    yielded, then a TruncatedRecordingWarning is issued. Raises RecordingError for a missing, empty or
+    non-MCAP file.
+    """
+    path = Path(path)
+    try:
+        stream = open(path, "rb")
+    except OSError as exc:
+        raise RecordingError(f"cannot open recording {path}: {exc.strerror}") from None
+    with stream:
+        _check_start(stream, path)
+        stream.seek(len(MCAP_MAGIC))
+        records = StreamReader(stream, skip_magic=True, emit_chunks=True).records
+        yielded = yield from _messages(records, path)
+        if yielded is not None and stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            _warn_truncated(path, yielded, "no closing magic")
+
+
+def _check_start(stream, path: Path) -> None:
+    start = stream.read(len(MCAP_MAGIC))
+    if not start:
+        raise RecordingError(f"{path} is empty, not an MCAP recording")
+    if start != MCAP_MAGIC:
+        raise RecordingError(f"{path} is not an MCAP file (bad magic)")
+    try:
+        first = next(StreamReader(stream, skip_magic=True).records)
+    except Exception:  # any parse error here means there is not even a header
+        first = None
+    if not isinstance(first, Header):
+        raise RecordingError(f"{path} has the MCAP magic but no header: not a recording")
+
+
+def _messages(records: Iterator[Any], path: Path) -> Iterator[tuple[str, int, bytes]]:
+    """Yield the messages; return their count when the footer was reached, None when the file ended early."""
+    topics: dict[int, str] = {}
+    yielded = 0
+    while True:
+        try:
+            record = next(records)
+            # A chunk is unpacked (and CRC-checked) whole before any of it is yielded: all or nothing.
+            contents = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+        except Exception as exc:
+            # A killed writer leaves a partial record; the errors it causes vary (mcap EndOfFile,
+            # struct.error, zstd/lz4 errors, CRC mismatch), so any of them marks the end of what is readable.
+            _warn_truncated(path, yielded, type(exc).__name__)
+            return None
+        for item in contents:
+            if isinstance(item, Channel):
+                topics[item.id] = item.topic
+            elif isinstance(item, Message):
+                yielded += 1
+                yield topics.get(item.channel_id, f"<channel {item.channel_id}>"), item.log_time, item.data
+            elif isinstance(item, Footer):
+                return yielded
+
+
+def _warn_truncated(path: Path, yielded: int, reason: str) -> None:
+    warnings.warn(f"{path} is truncated or unfinished ({reason}): read {yielded} messages up to the last "
+                  f"complete chunk", TruncatedRecordingWarning, stacklevel=4)
+
+
+# ---------------------------------------------------------------- command line
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(
+        prog="vchain record",
+        description="Record every message of a run (<namespace>/**) into an MCAP file, one msgpack channel "
+                    "per key with a JSON Schema per message type; log time = 2024-01-01T00:00Z + simulated "
+                    "time. The world waits for this recorder before it starts. Stop with Ctrl-C (SIGINT) "
+                    "or SIGTERM; the file is flushed every second, so even a killed recorder leaves a "
+                    "readable file.")
+    parser.add_argument("-o", "--output", required=True, type=Path, metavar="FILE.mcap",
+                        help="the MCAP file to write (overwritten if it exists)")
+    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
+                        help=f"the run's key namespace (default: {DEFAULT_NAMESPACE})")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help=f"the world's Zenoh endpoint; repeatable (default: {DEFAULT_ENDPOINT})")
+    parser.add_argument("--wait", type=float, default=30.0, metavar="SECONDS",
+                        help="how long to wait for the world to come up (default: 30)")
+    return parser
+
+
+def _argument_problem(args: argparse.Namespace) -> str | None:
+    if args.output.is_dir():
+        return f"output {args.output} is a directory"
+    if not args.output.parent.is_dir():
+        return f"output directory {args.output.parent} does not exist"
+    try:
+        Keys(args.namespace)
+    except ValueError as exc:
+        return str(exc)
+    if not args.wait >= 0:
+        return f"--wait must be a number of seconds >= 0, got {args.wait}"
+    bad = [endpoint for endpoint in args.connect if "/" not in endpoint]
+    if bad:
+        return f"bad endpoint {bad[0]!r}: expected e.g. {DEFAULT_ENDPOINT}"
+    return None
+
+
+def _install_stop_handlers(stop: threading.Event, recording: threading.Event) -> None:
+    def on_signal(signum, frame) -> None:
+        if not recording.is_set():
+            raise KeyboardInterrupt  # still connecting: nothing to save, just leave
+        stop.set()
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+
+def _summary(counts: dict[str, int], output: Path) -> str:
+    per_key = ", ".join(f"{key} {count}" for key, count in sorted(counts.items()))
+    return f"vchain record: {sum(counts.values())} messages on {len(counts)} keys in {output}" + (
+        f" ({per_key})" if per_key else "")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad argument (2), already reported
+        return exc.code if isinstance(exc.code, int) else 2
+    args.connect = args.connect or [DEFAULT_ENDPOINT]
+    problem = _argument_problem(args)
+    if problem:
+        print(f"{parser.prog}: error: {problem}", file=sys.stderr)
+        return 2
+    stop, recording = threading.Event(), threading.Event()
+    _install_stop_handlers(stop, recording)
+
+    def on_ready() -> None:
+        recording.set()
+        print(f"{parser.prog}: writing {args.output} ({args.namespace}/** from {', '.join(args.connect)})",
+              file=sys.stderr)
+    try:
+        counts = record(args.output, args.namespace, args.connect, stop, args.wait, on_ready=on_ready)
+    except SessionError as exc:
+        reason = str(exc).split(" at /")[0].strip()  # Zenoh appends the Rust source location
+        print(f"{parser.prog}: error: no Zenoh router at {', '.join(args.connect)} after {args.wait:g} s: {reason}",
+              file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{parser.prog}: error: cannot write {args.output}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted before recording started", file=sys.stderr)
+        return 130
+    print(_summary(counts, args.output), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,308 @@
+"""Spawn scripts: `vchain run` (world, N agents, recorder as OS processes) and `vchain agents` (N agents only)."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+
+from tools.analysis import format_table, summarize
+from tools.session import free_port, open_session, session_config, tcp_port_in_use
+from world import protocol as wire
+
+_AGENT_GRACE_SECONDS = 10.0
+
+
+def _usage_error(message: str):
+    from tools.cli import UsageError as CliUsageError
+    return CliUsageError(message)
+
+
+def add_agent_group_arguments(parser) -> None:
+    from tools.cli import add_agent_options
+
+    add_agent_options(parser)
+    parser.add_argument("--allocation", default=None, metavar="H:L",
+                        help="with --controller static: robots per circuit, e.g. 3:3 (default: even split)")
+    parser.add_argument("--qtables", type=Path, help="directory of Q-tables (<id>.json) to start from")
+    parser.add_argument("--save-qtables", type=Path, help="directory to save each robot's Q-table into")
+    parser.add_argument("--first-index", type=int, default=0, help="ids start at r<first-index> (default: 0)")
+
+
+def add_run_arguments(parser) -> None:
+    from tools.cli import add_duration, add_network, add_world_options, positive_int
+
+    parser.add_argument("--robots", type=positive_int, default=6, help="number of robots (default: %(default)s)")
+    add_agent_group_arguments(parser)
+    add_world_options(parser)
+    add_duration(parser, 3600.0)
+    parser.add_argument("--record", dest="record", action="store_true", default=True,
+                        help="record the whole namespace to OUT/run.mcap (default)")
+    parser.add_argument("--no-record", dest="record", action="store_false", help="do not record")
+    parser.add_argument("--out", type=Path, default=Path("runs"),
+                        help="directory under which a run directory is made (default: %(default)s)")
+    add_network(parser, listen=True)
+
+
+def add_agents_arguments(parser) -> None:
+    from tools.cli import add_network, positive_int
+
+    parser.add_argument("--count", type=positive_int, required=True, help="number of agent processes")
+    add_agent_group_arguments(parser)
+    parser.add_argument("--seed", type=int, default=0, help="random seed (combined with each id)")
+    parser.add_argument("--logs", type=Path, help="directory for each agent's log (default: inherit stderr)")
+    add_network(parser)
+
+
+def allocation_circuits(allocation: str | None, robots: int, circuits: int = 2) -> list[int]:
+    """The circuit of each robot index for a static allocation such as '3:3' (high-value circuit first)."""
+    if allocation is None:
+        counts = [robots // circuits + (1 if c < robots % circuits else 0) for c in range(circuits)]
+    else:
+        try:
+            counts = [int(part) for part in allocation.split(":")]
+        except ValueError:
+            raise _usage_error(f"--allocation: expected counts such as 3:3, got {allocation!r}") from None
+        if len(counts) != circuits or any(c < 0 for c in counts) or sum(counts) != robots:
+            raise _usage_error(f"--allocation {allocation} does not split {robots} robots over {circuits} circuits")
+    return [c + 1 for c, n in enumerate(counts) for _ in range(n)]
+
+
+def _python(*args: str) -> list[str]:
+    return [sys.executable, "-m", "tools.cli", *args]
+
+
+def agent_argv(robot_id: str, circuit: int, args, connect: list[str]) -> list[str]:
+    argv = _python("agent", "--id", robot_id, "--controller", args.controller, "--circuit", str(circuit),
+                   "--seed", str(args.seed), "--namespace", args.namespace, "--wait", str(args.wait))
+    for ep in connect:
+        argv += ["--connect", ep]
+    if args.qtables is not None:
+        argv += ["--qtable", str(args.qtables / f"{robot_id}.json")]
+    if args.save_qtables is not None:
+        argv += ["--save-qtable", str(args.save_qtables / f"{robot_id}.json")]
+    return argv
+
+
+def check_qtable_dirs(args, robot_ids: list[str]) -> None:
+    if args.qtables is not None:
+        missing = [r for r in robot_ids if not (args.qtables / f"{r}.json").is_file()]
+        if not args.qtables.is_dir() or missing:
+            raise _usage_error(f"--qtables {args.qtables}: no Q-table for {', '.join(missing) or 'any robot'}")
+    if args.save_qtables is not None:
+        args.save_qtables.mkdir(parents=True, exist_ok=True)
+
+
+class ProcessGroup:
+    """Child processes in their own sessions, so a terminal Ctrl-C reaches only us and we stop them in order."""
+
+    def __init__(self, log_dir: Path | None):
+        self.log_dir = log_dir
+        self.children: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        out = open(self.log_dir / f"{name}.log", "wb") if self.log_dir else None
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        child = subprocess.Popen(argv, stdout=out or None, stderr=subprocess.STDOUT if out else None,
+                                 stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+        if out:
+            out.close()
+        self.children[name] = child
+        return child
+
+    def signal(self, name: str, sig: int) -> None:
+        child = self.children.get(name)
+        if child is not None and child.poll() is None:
+            child.send_signal(sig)
+
+    def wait(self, names: list[str], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for name in names:
+            child = self.children.get(name)
+            if child is None:
+                continue
+            try:
+                child.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.terminate()
+                try:
+                    child.wait(3.0)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+                    child.wait()
+
+    def stop_all(self) -> None:
+        for name in list(self.children):
+            self.signal(name, signal.SIGTERM)
+        self.wait(list(self.children), 5.0)
+
+
+def _world_argv(args, listen: list[str], seconds: float) -> list[str]:
+    argv = _python("world", "--robots", str(args.robots), "--seed", str(args.seed), "--clock", args.clock,
+                   "--speed", str(args.speed), "--sim-seconds", str(seconds), "--namespace", args.namespace)
+    for ep in listen:
+        argv += ["--listen", ep]
+    for ep in args.connect or []:
+        argv += ["--connect", ep]
+    if args.scenario is not None:
+        argv += ["--scenario", str(args.scenario)]
+    if args.record:
+        argv += ["--wait-recorder"]
+    return argv
+
+
+class Monitor:
+    """The spawner's own view: world events and progress, for the progress bar and the summary."""
+
+    def __init__(self, keys: wire.Keys):
+        self.keys = keys
+        self.events: list = []
+        self.progress: wire.Progress | None = None
+        self.lock = threading.Lock()
+
+    def on_event(self, sample) -> None:
+        try:
+            msg = wire.decode(sample.payload.to_bytes())
+        except wire.ProtocolError:
+            return
+        with self.lock:
+            self.events.append(msg)
+
+    def on_progress(self, sample) -> None:
+        try:
+            self.progress = wire.decode(sample.payload.to_bytes(), wire.Progress)
+        except wire.ProtocolError:
+            pass
+
+
+def _wait_for_token(session, key: str, child: subprocess.Popen, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if child.poll() is not None:
+            raise _usage_error(f"the process that should offer {key} exited with status {child.returncode}")
+        if any(reply.ok is not None for reply in session.liveliness().get(key, timeout=0.5)):
+            return
+        time.sleep(0.05)
+    raise _usage_error(f"nothing offered {key} within {timeout:.0f} s")
+
+
+def _progress_bar(monitor: Monitor, world: subprocess.Popen, seconds: float, stop: threading.Event) -> None:
+    from tqdm import tqdm
+
+    with tqdm(total=round(seconds), unit="sim s", desc="simulating", file=sys.stderr, dynamic_ncols=True,
+              smoothing=0.1, mininterval=0.5) as bar:
+        while world.poll() is None:
+            progress = monitor.progress
+            if progress is not None:
+                bar.n = min(bar.total, round(progress.stamp_ns / 1e9))
+                bar.set_postfix_str(f"{progress.robots} robots, {progress.phase}")
+                bar.refresh()
+            if stop.is_set():
+                bar.set_postfix_str("stopping")
+            time.sleep(0.2)
+        progress = monitor.progress
+        if progress is not None:
+            bar.n = min(bar.total, round(progress.stamp_ns / 1e9))
+            bar.refresh()
+
+
+def cmd_run(args) -> int:
+    from tools.cli import sim_seconds, stop_on_signals
+
+    seconds = sim_seconds(args, 3600.0)
+    if args.scenario is not None and not args.scenario.is_file():
+        raise _usage_error(f"{args.scenario}: no such scenario file")
+    if args.out.exists() and not args.out.is_dir():
+        raise _usage_error(f"--out {args.out} is a file, not a directory")
+    robot_ids = [wire.robot_id_of(args.first_index + i) for i in range(args.robots)]
+    circuits = allocation_circuits(args.allocation, args.robots)
+    check_qtable_dirs(args, robot_ids)
+    listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
+    for ep in listen:
+        if tcp_port_in_use(ep):
+            raise _usage_error(f"cannot listen on {ep}: the port is in use")
+    run_dir = args.out / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    (run_dir / "logs").mkdir(parents=True)
+    if args.save_qtables is None:
+        args.save_qtables = run_dir / "qtables"
+        args.save_qtables.mkdir()
+    connect = [ep.replace("0.0.0.0", "127.0.0.1") for ep in listen[:1]]
+    group = ProcessGroup(run_dir / "logs")
+    stop = stop_on_signals()
+    keys = wire.Keys(args.namespace)
+    monitor = Monitor(keys)
+    try:
+        world = group.start("world", _world_argv(args, listen, seconds))
+        with open_session(session_config("client", connect=connect), 15.0) as session:
+            session.declare_subscriber(keys.all_events, monitor.on_event)
+            session.declare_subscriber(keys.progress, monitor.on_progress)
+            _wait_for_token(session, keys.alive_world, world, 15.0)
+            recording = run_dir / "run.mcap"
+            if args.record:
+                group.start("recorder", _python("record", "-o", str(recording), "--namespace", args.namespace,
+                                                "--connect", connect[0]))
+            print(f"world pid {world.pid} listening on {', '.join(listen)} (namespace {args.namespace})",
+                  file=sys.stderr)
+            for robot_id, circuit in zip(robot_ids, circuits):
+                child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect))
+                print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
+            print("kill -9 a robot's pid to make it break down; Ctrl-C stops the run", file=sys.stderr)
+            watcher = threading.Thread(target=_forward_stop, args=(stop, group), daemon=True)
+            watcher.start()
+            _progress_bar(monitor, world, seconds, stop)
+            group.wait(robot_ids, _AGENT_GRACE_SECONDS)
+            group.signal("recorder", signal.SIGINT)
+            group.wait(["recorder"], 30.0)
+    finally:
+        group.stop_all()
+    return _report(monitor, run_dir, recording if args.record else None, world.returncode)
+
+
+def _forward_stop(stop: threading.Event, group: ProcessGroup) -> None:
+    stop.wait()
+    group.signal("world", signal.SIGINT)
+
+
+def _report(monitor: Monitor, run_dir: Path, recording: Path | None, world_status: int | None) -> int:
+    with monitor.lock:
+        events = list(monitor.events)
+    summary = summarize(events)
+    (run_dir / "summary.json").write_text(json.dumps(summary.to_json(), indent=1))
+    print(format_table(summary))
+    if recording is not None:
+        print(f"recording: {recording}")
+    print(f"run directory: {run_dir}")
+    if world_status not in (0, None):
+        print(f"the world exited with status {world_status}; see {run_dir / 'logs' / 'world.log'}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_agents(args) -> int:
+    from tools.cli import stop_on_signals
+
+    robot_ids = [wire.robot_id_of(args.first_index + i) for i in range(args.count)]
+    circuits = allocation_circuits(args.allocation, args.count)
+    check_qtable_dirs(args, robot_ids)
+    if args.logs is not None:
+        args.logs.mkdir(parents=True, exist_ok=True)
+    connect = args.connect or ["tcp/127.0.0.1:7447"]
+    group = ProcessGroup(args.logs)
+    stop = stop_on_signals()
+    try:
+        for robot_id, circuit in zip(robot_ids, circuits):
+            child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect))
+            print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
+        while not stop.is_set() and any(c.poll() is None for c in group.children.values()):
+            stop.wait(0.2)
+    finally:
+        group.stop_all()
+    failed = {n: c.returncode for n, c in group.children.items() if c.returncode not in (0, -signal.SIGTERM)}
+    for name, status in failed.items():
+        print(f"agent {name} exited with status {status}", file=sys.stderr)
+    return 1 if failed else 0

@@ -1,0 +1,1 @@
+"""The world: physics, sensors and referee of the prioritized transportation problem, and its Zenoh node."""

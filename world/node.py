@@ -1,0 +1,167 @@
+"""The world as an OS process: a Zenoh router that steps the simulation and talks to each robot on its own keys."""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from tools.session import open_session, session_config
+from world import protocol as wire
+from world.loop import FINISHED, RUNNING, LockstepLoop
+from world.scenario import Scenario
+from world.sim import World
+
+log = logging.getLogger("vchain.world")
+
+LOCKSTEP, REALTIME = "lockstep", "realtime"
+_PROGRESS_EVERY = 0.5   # wall seconds
+
+
+@dataclass
+class WorldOptions:
+    scenario: Scenario
+    seed: int = 0
+    namespace: str = wire.DEFAULT_NAMESPACE
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    clock: str = LOCKSTEP
+    speed: float = 1.0
+    sim_seconds: float = 3600.0
+    robots: int = 1                 # wait for this many before simulated time starts
+    wait_recorder: bool = False
+
+
+class Inbox:
+    """Everything Zenoh hands the world, in arrival order; callbacks only enqueue."""
+
+    def __init__(self, keys: wire.Keys, circuits: int):
+        self.keys = keys
+        self.circuits = circuits
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
+
+    def on_command(self, sample) -> None:
+        self.events.put(("cmd", self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes()))
+
+    def on_robot_liveliness(self, sample) -> None:
+        robot_id = self.keys.robot_of(str(sample.key_expr))
+        if robot_id is not None:
+            self.events.put(("join" if sample.kind == zenoh.SampleKind.PUT else "leave", robot_id, b""))
+
+    def on_recorder_liveliness(self, sample) -> None:
+        self.events.put(("recorder", sample.kind == zenoh.SampleKind.PUT, b""))
+
+    def on_set_values(self, query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            request = wire.decode(payload, wire.SetValues)
+            if len(request.values) != self.circuits:
+                raise wire.ProtocolError(f"need {self.circuits} circuit values, got {len(request.values)}")
+        except wire.ProtocolError as exc:
+            self.events.put(("bad_values", str(exc), b""))
+            reply = wire.ValuesReply(False, (), str(exc))
+        else:
+            self.events.put(("values", request.values, b""))
+            reply = wire.ValuesReply(True, request.values, "")
+        query.reply(self.keys.set_values, wire.encode(reply))
+
+
+class Publishers:
+    """One declared publisher per key, made on first use; BLOCK so nothing in lockstep is ever dropped."""
+
+    def __init__(self, session):
+        self.session = session
+        self.by_key: dict[str, zenoh.Publisher] = {}
+
+    def send(self, messages: list[tuple[str, bytes]]) -> None:
+        for key, payload in messages:
+            publisher = self.by_key.get(key)
+            if publisher is None:
+                publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                self.by_key[key] = publisher
+            publisher.put(payload)
+
+
+def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> LockstepLoop:
+    keys = wire.Keys(options.namespace)
+    world = World(options.scenario, options.seed)
+    end_tick = max(1, round(options.sim_seconds / options.scenario.clock.dt))
+    loop = LockstepLoop(world, keys, end_tick, options.robots, lockstep=options.clock == LOCKSTEP)
+    loop.need_recorder = options.wait_recorder
+    inbox = Inbox(keys, options.scenario.circuits)
+    config = session_config("router", listen=list(options.listen), connect=list(options.connect))
+    with open_session(config) as session:
+        session.declare_subscriber(keys.all_cmds, inbox.on_command)
+        session.liveliness().declare_subscriber(keys.alive_robots, inbox.on_robot_liveliness, history=True)
+        session.liveliness().declare_subscriber(keys.alive_recorder, inbox.on_recorder_liveliness, history=True)
+        config_reply = wire.encode(wire.WorldConfig(options.scenario.to_dict(), options.scenario.referee.circuit_values))
+        session.declare_queryable(keys.config, lambda q: q.reply(keys.config, config_reply))
+        session.declare_queryable(keys.set_values, inbox.on_set_values)
+        publishers = Publishers(session)
+        token = session.liveliness().declare_token(keys.alive_world)
+        if on_ready:
+            on_ready()
+        try:
+            _serve(loop, inbox, publishers, options, stop)
+        finally:
+            publishers.send(loop.finish_early())
+            publishers.send([loop.progress(0.0)])
+            token.undeclare()
+    return loop
+
+
+def _serve(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, options: WorldOptions,
+           stop: threading.Event) -> None:
+    started = time.monotonic()
+    next_progress = 0.0
+    tick_period = options.scenario.clock.dt / options.speed
+    next_tick = 0.0
+    while not stop.is_set() and loop.phase != FINISHED:
+        now = time.monotonic()
+        timeout = 0.1 if options.clock == LOCKSTEP or loop.phase != RUNNING else max(0.0, next_tick - now)
+        _drain(loop, inbox, publishers, timeout)
+        if loop.can_start():
+            publishers.send(loop.start())
+            next_tick = time.monotonic() + tick_period
+        elif loop.phase == RUNNING:
+            if options.clock == LOCKSTEP:
+                while loop.ready():
+                    publishers.send(loop.advance())
+                    _drain(loop, inbox, publishers, 0.0)
+            elif time.monotonic() >= next_tick:
+                publishers.send(loop.advance())
+                next_tick += tick_period
+        if time.monotonic() >= next_progress:
+            publishers.send([loop.progress(time.monotonic() - started)])
+            next_progress = time.monotonic() + _PROGRESS_EVERY
+
+
+def _drain(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, timeout: float) -> None:
+    """Handle every queued event, waiting up to timeout for the first."""
+    events = inbox.events
+    try:
+        event = events.get(timeout=timeout) if timeout > 0 else events.get_nowait()
+    except queue.Empty:
+        return
+    while True:
+        kind, subject, payload = event
+        if kind == "cmd":
+            loop.on_command(subject, payload)
+        elif kind == "join":
+            loop.on_join(subject)
+        elif kind == "leave":
+            publishers.send(loop.on_leave(subject))
+            log.info("robot %s removed at tick %d", subject, loop.world.tick)
+        elif kind == "recorder":
+            loop.recorder_present = subject
+        elif kind == "values":
+            loop.on_set_values(subject)
+        elif kind == "bad_values":
+            loop.rejects.count("bad_values", subject)
+        try:
+            event = events.get_nowait()
+        except queue.Empty:
+            return

@@ -1,0 +1,406 @@
+"""The wire contract between world, agents and tools: key expressions, message types and validating msgpack codec.
+
+Imported by every process; it must import neither zenoh nor pymunk nor any other world module.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+
+PROTOCOL_VERSION = 1
+DEFAULT_NAMESPACE = "vc"
+MAX_PAYLOAD_BYTES = 1 << 20
+MAX_SPEED_ABS = 1e3  # anything beyond is garbage, not a command
+
+_ROBOT_ID = re.compile(r"^r(0|[1-9][0-9]{0,5})$")
+_NAMESPACE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+
+class ProtocolError(ValueError):
+    """A payload that does not decode to the message it claims to be."""
+
+
+def valid_robot_id(robot_id: str) -> bool:
+    return isinstance(robot_id, str) and bool(_ROBOT_ID.match(robot_id))
+
+
+def robot_id_of(index: int) -> str:
+    return f"r{index}"
+
+
+def robot_index(robot_id: str) -> int:
+    return int(robot_id[1:])
+
+
+def check_namespace(namespace: str) -> str:
+    if not isinstance(namespace, str) or not _NAMESPACE.match(namespace):
+        raise ValueError(f"invalid namespace {namespace!r}: use letters, digits, '_', '-' and '/'")
+    return namespace
+
+
+# ---------------------------------------------------------------- key expressions
+class Keys:
+    """Key expressions of one run, all under its namespace."""
+
+    def __init__(self, namespace: str = DEFAULT_NAMESPACE):
+        self.ns = check_namespace(namespace)
+
+    def obs(self, robot_id: str) -> str:
+        return f"{self.ns}/robot/{robot_id}/obs"
+
+    def cmd(self, robot_id: str) -> str:
+        return f"{self.ns}/robot/{robot_id}/cmd"
+
+    def status(self, robot_id: str) -> str:
+        return f"{self.ns}/robot/{robot_id}/status"
+
+    @property
+    def all_cmds(self) -> str:
+        return f"{self.ns}/robot/*/cmd"
+
+    @property
+    def all_robot_status(self) -> str:
+        return f"{self.ns}/robot/*/status"
+
+    def alive_robot(self, robot_id: str) -> str:
+        return f"{self.ns}/alive/robot/{robot_id}"
+
+    @property
+    def alive_robots(self) -> str:
+        return f"{self.ns}/alive/robot/*"
+
+    @property
+    def alive_world(self) -> str:
+        return f"{self.ns}/alive/world"
+
+    @property
+    def alive_recorder(self) -> str:
+        return f"{self.ns}/alive/recorder"
+
+    def event(self, kind: str) -> str:
+        return f"{self.ns}/world/event/{kind}"
+
+    @property
+    def all_events(self) -> str:
+        return f"{self.ns}/world/event/*"
+
+    @property
+    def state(self) -> str:
+        return f"{self.ns}/world/state"
+
+    @property
+    def progress(self) -> str:
+        return f"{self.ns}/world/progress"
+
+    @property
+    def config(self) -> str:
+        return f"{self.ns}/world/config"
+
+    @property
+    def set_values(self) -> str:
+        return f"{self.ns}/world/set_values"
+
+    @property
+    def everything(self) -> str:
+        return f"{self.ns}/**"
+
+    def robot_of(self, key: str) -> str | None:
+        """The robot id in `<ns>/robot/<id>/...` or `<ns>/alive/robot/<id>`, else None."""
+        rest = key[len(self.ns) + 1:] if key.startswith(self.ns + "/") else ""
+        parts = rest.split("/")
+        if len(parts) >= 2 and parts[0] == "robot" and valid_robot_id(parts[1]):
+            return parts[1]
+        if len(parts) == 3 and parts[:2] == ["alive", "robot"] and valid_robot_id(parts[2]):
+            return parts[2]
+        return None
+
+
+# ---------------------------------------------------------------- field checks
+def _finite(value: Any, limit: float = 1e9) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProtocolError(f"expected a number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value) or abs(value) > limit:
+        raise ProtocolError(f"number out of range: {value}")
+    return value
+
+
+def _int(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ProtocolError(f"expected an integer, got {type(value).__name__}")
+    if not -(1 << 62) <= value <= (1 << 62):
+        raise ProtocolError("integer out of range")
+    return value
+
+
+def _bool(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ProtocolError(f"expected a bool, got {type(value).__name__}")
+    return value
+
+
+def _str(value: Any) -> str:
+    if not isinstance(value, str) or len(value) > 256:
+        raise ProtocolError("expected a short string")
+    return value
+
+
+def _robot_id(value: Any) -> str:
+    if not valid_robot_id(value):
+        raise ProtocolError(f"invalid robot id {value!r}")
+    return value
+
+
+def _floats(count: int | None = None, limit: float = 1e9):
+    def check(value: Any) -> tuple[float, ...]:
+        if not isinstance(value, (list, tuple)) or len(value) > 4096:
+            raise ProtocolError("expected a list of numbers")
+        if count is not None and len(value) != count:
+            raise ProtocolError(f"expected {count} numbers, got {len(value)}")
+        return tuple(_finite(v, limit) for v in value)
+    return check
+
+
+def _rows(width: int, limit: int = 1024):
+    def check(value: Any) -> tuple[tuple[float, ...], ...]:
+        if not isinstance(value, (list, tuple)) or len(value) > limit:
+            raise ProtocolError("expected a list of rows")
+        return tuple(_floats(width)(row) for row in value)
+    return check
+
+
+def _float32_array(value: Any) -> np.ndarray:
+    if not isinstance(value, (bytes, bytearray)) or len(value) % 4 or len(value) > 64 * 1024:
+        raise ProtocolError("expected float32 bytes")
+    array = np.frombuffer(value, dtype="<f4")
+    if not np.isfinite(array).all():
+        raise ProtocolError("non-finite value in float32 array")
+    return array
+
+
+def _optional(check):
+    def optional(value: Any):
+        return None if value is None else check(value)
+    return optional
+
+
+def _dict(value: Any) -> dict:
+    if not isinstance(value, dict):
+        raise ProtocolError("expected a map")
+    return value
+
+
+# ---------------------------------------------------------------- messages
+_REGISTRY: dict[str, type] = {}
+
+
+def message(cls):
+    """Register a frozen message dataclass; CHECKS maps each field to its validator."""
+    cls = dataclass(frozen=True)(cls)
+    missing = {f.name for f in fields(cls)} ^ set(cls.CHECKS)
+    assert not missing, f"{cls.__name__}: checks and fields differ: {missing}"
+    _REGISTRY[cls.__name__] = cls
+    return cls
+
+
+@message
+class Observation:
+    """What one robot senses at one tick; sent only to that robot."""
+    tick: int
+    stamp_ns: int
+    robot_id: str
+    pose: tuple[float, float, float]            # odometry x [m], y [m], heading [rad]
+    laser_ranges: np.ndarray                    # float32 [m], beams from -fov/2 to +fov/2
+    beacons: tuple[tuple[float, float, float], ...]  # (beacon id or -1 if unread, range m, bearing rad)
+    blobs: tuple[tuple[float, float, float], ...]    # (bearing rad, range m, size px)
+    stalled: bool
+    carrying: bool
+    arrival: tuple[float, float, float] | None  # (target id, circuit, reward) when this tick reached a target
+    final: bool                                  # the world stops after this tick
+    CHECKS: ClassVar = dict(
+        tick=_int, stamp_ns=_int, robot_id=_robot_id, pose=_floats(3), laser_ranges=_float32_array,
+        beacons=_rows(3), blobs=_rows(3), stalled=_bool, carrying=_bool,
+        arrival=_optional(_floats(3)), final=_bool)
+
+
+@message
+class Command:
+    """A robot's answer to one observation: wheel speeds and the target its behaviour approaches."""
+    tick: int
+    stamp_ns: int
+    robot_id: str
+    linear: float        # m/s
+    angular: float       # rad/s
+    target: int          # beacon id approached, -1 for none
+    behaviour: str
+    CHECKS: ClassVar = dict(
+        tick=_int, stamp_ns=_int, robot_id=_robot_id, linear=lambda v: _finite(v, MAX_SPEED_ABS),
+        angular=lambda v: _finite(v, MAX_SPEED_ABS), target=_int, behaviour=_str)
+
+
+@message
+class AgentStatus:
+    """A robot's learning state, published at each decision point for plots and analysis."""
+    stamp_ns: int
+    robot_id: str
+    controller: str
+    carrying: bool
+    target: int
+    q_values: tuple[float, ...]   # row-major [carrying][action], 2 x actions
+    cumulative_reward: float
+    avoidances: int
+    decisions: int
+    CHECKS: ClassVar = dict(
+        stamp_ns=_int, robot_id=_robot_id, controller=_str, carrying=_bool, target=_int,
+        q_values=_floats(), cumulative_reward=_finite, avoidances=_int, decisions=_int)
+
+
+@message
+class JoinEvent:
+    stamp_ns: int
+    robot_id: str
+    pose: tuple[float, float, float]
+    CHECKS: ClassVar = dict(stamp_ns=_int, robot_id=_robot_id, pose=_floats(3))
+
+
+@message
+class RemovalEvent:
+    stamp_ns: int
+    robot_id: str
+    reason: str
+    CHECKS: ClassVar = dict(stamp_ns=_int, robot_id=_robot_id, reason=_str)
+
+
+@message
+class ArrivalEvent:
+    stamp_ns: int
+    robot_id: str
+    target: int
+    circuit: int
+    delivery: bool       # False: a pick-up at a source
+    reward: float
+    CHECKS: ClassVar = dict(stamp_ns=_int, robot_id=_robot_id, target=_int, circuit=_int,
+                            delivery=_bool, reward=_finite)
+
+
+@message
+class ValuesEvent:
+    stamp_ns: int
+    values: tuple[float, ...]     # reward per circuit, circuit 1 first
+    CHECKS: ClassVar = dict(stamp_ns=_int, values=_floats())
+
+
+@message
+class RunEvent:
+    """The world's run boundaries: 'start' when simulated time starts, 'finish' when it ends."""
+    stamp_ns: int
+    phase: str
+    robots: tuple[str, ...]
+    seed: int
+    CHECKS: ClassVar = dict(stamp_ns=_int, phase=_str, robots=lambda v: tuple(_robot_id(r) for r in v),
+                            seed=_int)
+
+
+@message
+class WorldState:
+    """Ground truth at a low rate, for recordings: one row per robot."""
+    stamp_ns: int
+    tick: int
+    robot_ids: tuple[str, ...]
+    poses: tuple[tuple[float, float, float], ...]
+    carrying: tuple[bool, ...]
+    targets: tuple[int, ...]
+    values: tuple[float, ...]
+    CHECKS: ClassVar = dict(
+        stamp_ns=_int, tick=_int, robot_ids=lambda v: tuple(_robot_id(r) for r in v), poses=_rows(3, 100000),
+        carrying=lambda v: tuple(_bool(b) for b in v), targets=lambda v: tuple(_int(t) for t in v),
+        values=_floats())
+
+
+@message
+class Progress:
+    """Wall-clock progress of the world, about once a second."""
+    tick: int
+    stamp_ns: int
+    end_ns: int
+    robots: int
+    phase: str            # waiting, running, finished
+    wall_seconds: float
+    CHECKS: ClassVar = dict(tick=_int, stamp_ns=_int, end_ns=_int, robots=_int, phase=_str,
+                            wall_seconds=_finite)
+
+
+@message
+class WorldConfig:
+    """The world's answer to a config query: the scenario as a plain mapping."""
+    scenario: dict
+    values: tuple[float, ...]
+    CHECKS: ClassVar = dict(scenario=_dict, values=_floats())
+
+
+@message
+class SetValues:
+    """An operator's request to change the reward of each circuit."""
+    values: tuple[float, ...]
+    CHECKS: ClassVar = dict(values=_floats(limit=1e6))
+
+
+@message
+class ValuesReply:
+    accepted: bool
+    values: tuple[float, ...]
+    error: str
+    CHECKS: ClassVar = dict(accepted=_bool, values=_floats(), error=_str)
+
+
+def _wire_value(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.astype("<f4", copy=False).tobytes()
+    return value
+
+
+def encode(msg: Any) -> bytes:
+    name = type(msg).__name__
+    if name not in _REGISTRY:
+        raise TypeError(f"not a protocol message: {name}")
+    body = {"v": PROTOCOL_VERSION, "type": name}
+    for f in fields(msg):
+        body[f.name] = _wire_value(getattr(msg, f.name))
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def decode(payload: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
+    """Decode and validate one message; raises ProtocolError on anything malformed."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(f"payload of {len(payload)} bytes is too large")
+    try:
+        body = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise ProtocolError(f"not msgpack: {exc}") from None
+    if not isinstance(body, dict):
+        raise ProtocolError("message is not a map")
+    if body.get("v") != PROTOCOL_VERSION:
+        raise ProtocolError(f"protocol version {body.get('v')!r}, expected {PROTOCOL_VERSION}")
+    cls = _REGISTRY.get(body.get("type"))
+    if cls is None:
+        raise ProtocolError(f"unknown message type {body.get('type')!r}")
+    if expected is not None and cls is not expected:
+        raise ProtocolError(f"expected {expected.__name__}, got {cls.__name__}")
+    values = {}
+    for name, check in cls.CHECKS.items():
+        if name not in body:
+            raise ProtocolError(f"{cls.__name__} lacks field {name!r}")
+        try:
+            values[name] = check(body[name])
+        except ProtocolError as exc:
+            raise ProtocolError(f"{cls.__name__}.{name}: {exc}") from None
+    return cls(**values)
+
+
+def message_types() -> dict[str, type]:
+    return dict(_REGISTRY)

@@ -1,0 +1,244 @@
+"""The typed scenario: arena, beacons, robots, sensors, referee and learning parameters, loaded from TOML.
+
+Defaults are the paper's (Dahl, Mataric, Sukhatme) and the 2002-era Stage sensor models.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
+
+SOURCE, SINK = "source", "sink"
+
+
+class ScenarioError(ValueError):
+    """A scenario file or mapping that does not describe a valid world; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Beacon:
+    id: int
+    circuit: int          # 1-based; circuit 1 is the paper's high-value circuit
+    role: str             # "source" or "sink"
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class Pose:
+    x: float
+    y: float
+    theta: float = 0.0
+
+
+@dataclass(frozen=True)
+class Arena:
+    width: float = 12.0
+    height: float = 8.0
+    walls: tuple[tuple[float, float, float, float], ...] = ()   # inner walls, x1 y1 x2 y2 [m]
+
+
+@dataclass(frozen=True)
+class RobotBody:
+    length: float = 0.44
+    width: float = 0.38
+    max_speed: float = 0.5                      # m/s
+    max_turn_rate: float = math.radians(90.0)   # rad/s
+    mass: float = 20.0
+
+
+@dataclass(frozen=True)
+class Laser:
+    beams: int = 181
+    fov_deg: float = 180.0
+    max_range: float = 8.0
+    noise_std: float = 0.01      # m, Gaussian per beam
+
+
+@dataclass(frozen=True)
+class BeaconFinder:
+    detect_range: float = 4.0    # a beacon is seen up to here, if in line of sight
+    id_range: float = 1.5        # its id is read up to here; beyond, id -1
+    fov_deg: float = 180.0
+
+
+@dataclass(frozen=True)
+class BlobFinder:
+    fov_deg: float = 60.0
+    max_range: float = 8.0
+    image_width: int = 160       # pixels, for the apparent size of a blob
+
+
+@dataclass(frozen=True)
+class Odometry:
+    noise_std: float = 0.01      # m, Gaussian on x and y each tick (no drift)
+    heading_noise_std: float = 0.005
+
+
+@dataclass(frozen=True)
+class Referee:
+    arrival_radius: float = 0.8                  # m from robot centre to beacon
+    circuit_values: tuple[float, ...] = (17.0, 14.0)   # r1, r2
+    performance_weights: tuple[float, float] = (10.0, 1.0)   # high-value, low-value circuit
+
+
+@dataclass(frozen=True)
+class Learning:
+    alpha: float = 0.1
+    gamma: float = 0.95
+    epsilon: float = 0.1
+    q_init: float = 0.1          # Q starts uniform in [-q_init, q_init]
+    punishment: float = 3.0      # p, per avoidance of another robot
+
+
+@dataclass(frozen=True)
+class Avoidance:
+    laser_proximity: float = 0.6     # m: obstacle avoidance engages below this, in the front half
+    marking_range: float = 1.5       # m: a colour blob this close makes it an avoidance of a robot
+    rearm_seconds: float = 1.0       # a new avoidance counts only after this long clear
+
+
+@dataclass(frozen=True)
+class Clock:
+    dt: float = 0.1                  # control period [s]
+    physics_substeps: int = 2
+    state_period: float = 0.5        # ground-truth world state for recordings [s]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "paper"
+    arena: Arena = field(default_factory=Arena)
+    beacons: tuple[Beacon, ...] = (
+        Beacon(0, 1, SOURCE, 0.0, 6.0), Beacon(1, 1, SINK, 12.0, 6.0),
+        Beacon(2, 2, SOURCE, 0.0, 2.0), Beacon(3, 2, SINK, 12.0, 2.0),
+    )
+    start_poses: tuple[Pose, ...] = tuple(
+        Pose(x, y, 0.0) for y in (3.2, 4.8) for x in (4.0, 5.0, 6.0, 7.0, 8.0, 9.0)
+    )
+    robot: RobotBody = field(default_factory=RobotBody)
+    laser: Laser = field(default_factory=Laser)
+    beacon_finder: BeaconFinder = field(default_factory=BeaconFinder)
+    blob_finder: BlobFinder = field(default_factory=BlobFinder)
+    odometry: Odometry = field(default_factory=Odometry)
+    referee: Referee = field(default_factory=Referee)
+    learning: Learning = field(default_factory=Learning)
+    avoidance: Avoidance = field(default_factory=Avoidance)
+    clock: Clock = field(default_factory=Clock)
+
+    @property
+    def circuits(self) -> int:
+        return max(b.circuit for b in self.beacons)
+
+    def beacon(self, beacon_id: int) -> Beacon | None:
+        for b in self.beacons:
+            if b.id == beacon_id:
+                return b
+        return None
+
+    def targets(self, circuit: int, role: str) -> list[Beacon]:
+        return [b for b in self.beacons if b.circuit == circuit and b.role == role]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def with_values(self, values: tuple[float, ...]) -> "Scenario":
+        return replace(self, referee=replace(self.referee, circuit_values=tuple(values)))
+
+
+def _convert(value: Any, hint: Any, where: str) -> Any:
+    origin = get_origin(hint)
+    if is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{where}: expected a table")
+        return _build(hint, value, where)
+    if origin is tuple:
+        args = get_args(hint)
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{where}: expected a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ScenarioError(f"{where}: expected {len(args)} items, got {len(value)}")
+        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ScenarioError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where}: expected a string, got {value!r}")
+        return value
+    raise ScenarioError(f"{where}: unsupported type {hint}")
+
+
+def _build(cls: type, table: dict, where: str):
+    hints = get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    unknown = set(table) - names
+    if unknown:
+        raise ScenarioError(f"{where}: unknown field {sorted(unknown)[0]!r}")
+    kwargs = {k: _convert(v, hints[k], f"{where}.{k}" if where else k) for k, v in table.items()}
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ScenarioError(f"{where or 'scenario'}: {exc}") from None
+
+
+def validate(scenario: Scenario) -> Scenario:
+    ids = [b.id for b in scenario.beacons]
+    if len(set(ids)) != len(ids):
+        raise ScenarioError("beacons: ids must be unique")
+    for i, b in enumerate(scenario.beacons):
+        if b.role not in (SOURCE, SINK):
+            raise ScenarioError(f"beacons[{i}].role: must be 'source' or 'sink', got {b.role!r}")
+        if b.circuit < 1:
+            raise ScenarioError(f"beacons[{i}].circuit: must be 1 or more")
+        if not (0 <= b.x <= scenario.arena.width and 0 <= b.y <= scenario.arena.height):
+            raise ScenarioError(f"beacons[{i}]: ({b.x}, {b.y}) lies outside the arena")
+    for c in range(1, scenario.circuits + 1):
+        if not scenario.targets(c, SOURCE) or not scenario.targets(c, SINK):
+            raise ScenarioError(f"beacons: circuit {c} needs a source and a sink")
+    if len(scenario.referee.circuit_values) != scenario.circuits:
+        raise ScenarioError(f"referee.circuit_values: need one value per circuit ({scenario.circuits})")
+    if not scenario.start_poses:
+        raise ScenarioError("start_poses: need at least one")
+    positive = [("arena.width", scenario.arena.width), ("arena.height", scenario.arena.height),
+                ("clock.dt", scenario.clock.dt), ("laser.max_range", scenario.laser.max_range),
+                ("robot.max_speed", scenario.robot.max_speed), ("laser.beams", scenario.laser.beams),
+                ("clock.physics_substeps", scenario.clock.physics_substeps)]
+    for name, value in positive:
+        if value <= 0:
+            raise ScenarioError(f"{name}: must be positive, got {value}")
+    if not 0 <= scenario.learning.epsilon <= 1:
+        raise ScenarioError("learning.epsilon: must be in [0, 1]")
+    return scenario
+
+
+def from_dict(table: dict) -> Scenario:
+    return validate(_build(Scenario, table, ""))
+
+
+def load(path: str | Path | None = None) -> Scenario:
+    """The scenario in a TOML file, or the paper's when path is None; fields not given keep the defaults."""
+    if path is None:
+        return Scenario()
+    path = Path(path)
+    try:
+        table = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return from_dict(table)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None

@@ -1,0 +1,138 @@
+"""The world core: physics, sensors and referee stepped together; commands in, observations and events out, no I/O."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from world import protocol as wire
+from world.physics import Physics
+from world.referee import Arrival, Referee
+from world.scenario import Scenario
+from world.sensors import SensorModel
+
+_START_CLEARANCE = 0.7   # m between robot centres for a start pose to count as free
+
+
+class World:
+    """One arena. Robots are kept in id order so that every step is deterministic for a seed."""
+
+    def __init__(self, scenario: Scenario, seed: int = 0):
+        self.scenario = scenario
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.physics = Physics(scenario)
+        self.sensors = SensorModel(scenario)
+        self.referee = Referee(scenario)
+        self.tick = 0
+        self.robot_ids: list[str] = []
+        self.targets: dict[str, int] = {}
+        self.stalled: dict[str, bool] = {}
+        self.arrivals: dict[str, Arrival] = {}   # reached during the last step, reported in the next observation
+        self.dt_ns = int(round(scenario.clock.dt * 1e9))
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.tick * self.dt_ns
+
+    @property
+    def values(self) -> tuple[float, ...]:
+        return self.referee.values
+
+    def add_robot(self, robot_id: str) -> wire.JoinEvent:
+        if robot_id in self.targets:
+            raise ValueError(f"robot {robot_id} is already in the arena")
+        x, y, theta = self._free_start_pose(wire.robot_index(robot_id))
+        self.physics.add(robot_id, x, y, theta)
+        self.referee.add(robot_id)
+        self.robot_ids.append(robot_id)
+        self.robot_ids.sort(key=wire.robot_index)
+        self.targets[robot_id] = -1
+        self.stalled[robot_id] = False
+        return wire.JoinEvent(self.stamp_ns, robot_id, (x, y, theta))
+
+    def remove_robot(self, robot_id: str, reason: str) -> wire.RemovalEvent:
+        self.physics.remove(robot_id)
+        self.referee.remove(robot_id)
+        self.robot_ids.remove(robot_id)
+        for table in (self.targets, self.stalled, self.arrivals):
+            table.pop(robot_id, None)
+        return wire.RemovalEvent(self.stamp_ns, robot_id, reason)
+
+    def set_values(self, values: tuple[float, ...]) -> wire.ValuesEvent:
+        self.referee.set_values(values)
+        return wire.ValuesEvent(self.stamp_ns, self.referee.values)
+
+    def _free_start_pose(self, index: int) -> tuple[float, float, float]:
+        """A robot's own start pose (by index) if free, else the next free one, else a random free spot."""
+        poses = self.scenario.start_poses
+        for pose in poses[index % len(poses):] + poses[:index % len(poses)]:
+            if self.physics.is_free(pose.x, pose.y, _START_CLEARANCE):
+                return pose.x, pose.y, pose.theta
+        margin = 1.0
+        arena = self.scenario.arena
+        for _ in range(1000):
+            x = self.rng.uniform(margin, arena.width - margin)
+            y = self.rng.uniform(margin, arena.height - margin)
+            if self.physics.is_free(x, y, _START_CLEARANCE):
+                return x, y, self.rng.uniform(-math.pi, math.pi)
+        raise RuntimeError("no free start pose left in the arena")
+
+    def step(self, commands: dict[str, wire.Command]) -> list[wire.ArrivalEvent]:
+        """Advance one tick. A robot without a command this tick stands still."""
+        ids = self.robot_ids
+        velocities = np.zeros((len(ids), 2))
+        for row, robot_id in enumerate(ids):
+            command = commands.get(robot_id)
+            if command is not None:
+                velocities[row] = command.linear, command.angular
+                self.targets[robot_id] = command.target
+        clock = self.scenario.clock
+        stalled = self.physics.step(ids, velocities, clock.dt, clock.physics_substeps)
+        self.tick += 1
+        poses = self.physics.poses(ids)
+        self.arrivals = {}
+        events = []
+        for row, robot_id in enumerate(ids):
+            self.stalled[robot_id] = bool(stalled[row])
+            arrival = self.referee.check(robot_id, poses[row, 0], poses[row, 1], self.targets[robot_id])
+            if arrival is not None:
+                self.arrivals[robot_id] = arrival
+                events.append(wire.ArrivalEvent(self.stamp_ns, robot_id, arrival.target, arrival.circuit,
+                                                arrival.delivery, arrival.reward))
+        return events
+
+    def observe(self, final: bool = False) -> dict[str, wire.Observation]:
+        """Every robot's own sensor readings for the current tick."""
+        ids = self.robot_ids
+        if not ids:
+            return {}
+        poses = self.physics.poses(ids)
+        frame = self.sensors.sense(poses, self.rng)
+        odometry = self._odometry(poses)
+        observations = {}
+        for row, robot_id in enumerate(ids):
+            arrival = self.arrivals.get(robot_id)
+            observations[robot_id] = wire.Observation(
+                tick=self.tick, stamp_ns=self.stamp_ns, robot_id=robot_id,
+                pose=tuple(odometry[row].tolist()), laser_ranges=frame.laser_ranges[row],
+                beacons=tuple(frame.beacons[row]), blobs=tuple(frame.blobs[row]),
+                stalled=self.stalled[robot_id], carrying=self.referee.carrying[robot_id],
+                arrival=None if arrival is None else (float(arrival.target), float(arrival.circuit), arrival.reward),
+                final=final)
+        return observations
+
+    def _odometry(self, poses: np.ndarray) -> np.ndarray:
+        noise = self.scenario.odometry
+        odometry = poses.copy()
+        odometry[:, :2] += self.rng.normal(0.0, noise.noise_std, (len(poses), 2))
+        odometry[:, 2] += self.rng.normal(0.0, noise.heading_noise_std, len(poses))
+        return odometry
+
+    def state(self) -> wire.WorldState:
+        poses = self.physics.poses(self.robot_ids)
+        return wire.WorldState(
+            stamp_ns=self.stamp_ns, tick=self.tick, robot_ids=tuple(self.robot_ids),
+            poses=tuple(tuple(p) for p in poses.tolist()),
+            carrying=tuple(self.referee.carrying[r] for r in self.robot_ids),
+            targets=tuple(self.targets[r] for r in self.robot_ids), values=self.values)
