@@ -156,6 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
                                  description="e.g. vchain set-values circuit1=14 circuit2=17")
     values.add_argument("assignments", nargs="+", metavar="circuitN=VALUE")
     add_network(values)
+
+    bench = commands.add_parser("bench", help="ticks per second and real-time factor on this machine",
+                                description="Six robots in-process and over Zenoh lockstep (agents as processes).")
+    bench.add_argument("--sim-seconds", type=positive_float, default=300.0,
+                       help="simulated seconds per configuration (default: %(default)s)")
+    bench.add_argument("--json", action="store_true", help="one JSON record per configuration")
     return parser
 
 
@@ -275,7 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     from tools import spawn
     from tools.session import SessionError
 
-    handlers = {"run": spawn.cmd_run, "world": cmd_world, "agent": cmd_agent, "agents": spawn.cmd_agents,
+    from tools import bench
+
+    handlers = {"bench": bench.main, "run": spawn.cmd_run, "world": cmd_world, "agent": cmd_agent, "agents": spawn.cmd_agents,
                 "analyze": cmd_analyze, "set-values": cmd_set_values}
     try:
         return handlers[args.command](args)

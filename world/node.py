@@ -104,18 +104,18 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
         token = session.liveliness().declare_token(keys.alive_world)
         if on_ready:
             on_ready()
+        started = time.monotonic()
         try:
-            _serve(loop, inbox, publishers, options, stop)
+            _serve(loop, inbox, publishers, options, stop, started)
         finally:
             publishers.send(loop.finish_early())
-            publishers.send([loop.progress(0.0)])
+            publishers.send([loop.progress(time.monotonic() - started)])
             token.undeclare()
     return loop
 
 
 def _serve(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, options: WorldOptions,
-           stop: threading.Event) -> None:
-    started = time.monotonic()
+           stop: threading.Event, started: float) -> None:
     next_progress = 0.0
     tick_period = options.scenario.clock.dt / options.speed
     next_tick = 0.0

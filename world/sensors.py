@@ -1,7 +1,5 @@
 """Every robot's laser, beacon-finder and colour-blob readings from ground-truth poses, vectorised with numpy.
-
-Pure geometry: no I/O and no physics engine, so the world, the tests and offline tools compute identical readings.
-"""
+Pure geometry, no I/O and no physics engine, so the world, tests and offline tools all get identical readings."""
 from __future__ import annotations
 
 import math
@@ -11,7 +9,7 @@ import numpy as np
 
 from world.scenario import Scenario
 
-_PARALLEL_EPS = 1e-12     # |cross(ray, segment)| below this: parallel, never a hit
+_PARALLEL_EPS = 1e-12     # a ray this close to parallel to a segment or slab never crosses it
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it
 _WINDOW_MARGIN = 1e-6     # beam-index slack so the angular cull never drops a grazing beam
 
@@ -82,6 +80,8 @@ def expand_windows(first: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, n
 
 
 class SensorModel:
+    """The scenario's sensors, with everything that does not depend on the poses computed once."""
+
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         arena, laser = scenario.arena, scenario.laser
@@ -123,6 +123,7 @@ class SensorModel:
         return np.column_stack([poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2])])
 
     def sense(self, poses: np.ndarray, rng: np.random.Generator) -> SensorFrame:
+        """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         frames = self.robot_frames(poses)
         return SensorFrame(
