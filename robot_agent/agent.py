@@ -12,7 +12,7 @@ import numpy as np
 from robot_agent.behaviours import AVOID, DriveLimits, Laser, MotorState, approach
 from robot_agent.policies import Action, QLearning, RandomChoice, Static
 from world import protocol as wire
-from world.scenario import SINK, SOURCE, Scenario
+from world.protocol.scenario import SINK, SOURCE, Scenario
 
 CONTROLLERS = ("vc", "random", "static")
 
@@ -97,13 +97,11 @@ class Agent:
     def _count_avoidance(self, obs: wire.Observation, avoiding: bool) -> None:
         marking_range = self.scenario.avoidance.marking_range
         robot_close = any(blob[1] <= marking_range for blob in obs.blobs)
-        if avoiding and robot_close:
-            if self.tally.clear_ticks >= self._rearm_ticks:
-                self.tally.avoidances += 1
-                self.tally.avoidances_since_decision += 1
-            self.tally.clear_ticks = 0
-        else:
-            self.tally.clear_ticks += 1
+        if avoiding and robot_close and self.tally.clear_ticks >= self._rearm_ticks:
+            self.tally.avoidances += 1
+            self.tally.avoidances_since_decision += 1
+        # One encounter is one avoidance: it ends only once no robot has been close for the rearm time.
+        self.tally.clear_ticks = 0 if robot_close else self.tally.clear_ticks + 1
 
     def status(self, stamp_ns: int, carrying: bool) -> wire.AgentStatus:
         return wire.AgentStatus(

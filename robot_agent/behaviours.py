@@ -59,7 +59,8 @@ def _steer(heading_error: float, limits: DriveLimits) -> tuple[float, float]:
     return linear, angular
 
 
-def escape(state: MotorState, stalled: bool, rng: np.random.Generator) -> tuple[float, float] | None:
+def escape(state: MotorState, stalled: bool, limits: DriveLimits,
+           rng: np.random.Generator) -> tuple[float, float] | None:
     """Back off with a turn after being stuck (stalled, or unable to get clear); None when not escaping."""
     state.stalled_ticks = state.stalled_ticks + 1 if stalled else 0
     stuck = state.stalled_ticks >= _STALL_TICKS_BEFORE_ESCAPE or state.avoid_ticks >= _AVOID_TICKS_BEFORE_ESCAPE
@@ -70,7 +71,7 @@ def escape(state: MotorState, stalled: bool, rng: np.random.Generator) -> tuple[
         return None
     state.escape_ticks -= 1
     state.stalled_ticks = state.avoid_ticks = 0
-    return _ESCAPE_SPEED, 0.8 * state.escape_turn
+    return max(_ESCAPE_SPEED, -limits.max_speed), min(0.8, limits.max_turn_rate) * state.escape_turn
 
 
 def avoid(laser: Laser, laser_ranges: np.ndarray, limits: DriveLimits, state: MotorState) -> tuple[float, float] | None:
@@ -108,7 +109,7 @@ def target_location(pose, target_xy: tuple[float, float], limits: DriveLimits) -
 def approach(observation, target_id: int, target_xy: tuple[float, float], laser: Laser, limits: DriveLimits,
              state: MotorState, rng: np.random.Generator) -> tuple[float, float, str]:
     """One high-level approach behaviour: the first low-level behaviour that applies wins."""
-    command = escape(state, observation.stalled, rng)
+    command = escape(state, observation.stalled, limits, rng)
     if command is not None:
         return command[0], command[1], ESCAPE
     command = avoid(laser, observation.laser_ranges, limits, state)

@@ -16,7 +16,7 @@ from robot_agent.agent import Agent, actions_of, make_policy
 from robot_agent.policies import load_qtable, save_qtable
 from tools.session import open_session, session_config
 from world import protocol as wire
-from world.scenario import from_dict
+from world.protocol.scenario import from_dict
 
 log = logging.getLogger("vchain.agent")
 

@@ -20,7 +20,7 @@ class Summary:
     deliveries: dict[int, int] = field(default_factory=dict)          # circuit -> count
     pickups: dict[int, int] = field(default_factory=dict)
     performance_per_min: float = 0.0
-    performance_series: list[tuple[float, float]] = field(default_factory=list)   # (bin end s, per min)
+    performance_series: list[tuple[float, float]] = field(default_factory=list)   # (bin end, simulated s; per min)
     robots: list[str] = field(default_factory=list)
     joins: list[tuple[float, str]] = field(default_factory=list)
     removals: list[tuple[float, str, str]] = field(default_factory=list)
@@ -103,7 +103,7 @@ class _Tracker:
                 if msg.delivery:
                     weight = PERFORMANCE_WEIGHTS[0] if msg.circuit == self.high_circuit() else PERFORMANCE_WEIGHTS[1]
                     self.weighted += weight
-                    self.bins[(msg.stamp_ns - self.start_ns) // self.bin_ns] += weight
+                    self.bins[(msg.stamp_ns - self.first_ns) // self.bin_ns] += weight
         elif isinstance(msg, wire.JoinEvent):
             self.present.add(msg.robot_id)
             s.joins.append((t, msg.robot_id))
@@ -126,7 +126,8 @@ class _Tracker:
         s.performance_per_min = self.weighted / minutes if minutes else 0.0
         bin_min = self.bin_ns / NS_PER_S / 60.0
         n_bins = int(s.duration_s * NS_PER_S // self.bin_ns) if self.bin_ns else 0
-        s.performance_series = [((b + 1) * self.bin_ns / NS_PER_S, self.bins.get(b, 0.0) / bin_min)
+        first_ns = self.first_ns or 0
+        s.performance_series = [((first_ns + (b + 1) * self.bin_ns) / NS_PER_S, self.bins.get(b, 0.0) / bin_min)
                                 for b in range(n_bins)]
         return s
 

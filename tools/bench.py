@@ -11,11 +11,11 @@ import uuid
 from tools.inproc import default_agents, run_inproc
 from tools.session import free_port, open_session, session_config
 from world import protocol as wire
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 
 
 def _vchain(*args: str) -> list[str]:
-    return [sys.executable, "-m", "tools.cli", *args]
+    return [sys.executable, "-m", "tools", *args]
 
 
 def bench_inproc(robots: int, sim_seconds: float, seed: int = 0) -> dict:

@@ -182,7 +182,7 @@ def parse_values(assignments: list[str], circuits: int) -> tuple[float, ...]:
 
 def cmd_world(args) -> int:
     from world import node
-    from world.scenario import ScenarioError, load
+    from world.protocol.scenario import ScenarioError, load
     from tools.session import tcp_port_in_use
 
     try:
@@ -292,7 +292,3 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -12,7 +12,7 @@ from robot_agent.agent import Agent
 from robot_agent.node import AgentOptions, build_agent, save
 from world import protocol as wire
 from world.loop import FINISHED, LockstepLoop
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 from world.sim import World
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -12,15 +13,11 @@ from datetime import datetime
 from pathlib import Path
 
 from tools.analysis import format_table, summarize
+from tools.cli import UsageError
 from tools.session import free_port, open_session, session_config, tcp_port_in_use
 from world import protocol as wire
 
 _AGENT_GRACE_SECONDS = 10.0
-
-
-def _usage_error(message: str):
-    from tools.cli import UsageError as CliUsageError
-    return CliUsageError(message)
 
 
 def add_agent_group_arguments(parser) -> None:
@@ -67,14 +64,14 @@ def allocation_circuits(allocation: str | None, robots: int, circuits: int = 2) 
         try:
             counts = [int(part) for part in allocation.split(":")]
         except ValueError:
-            raise _usage_error(f"--allocation: expected counts such as 3:3, got {allocation!r}") from None
+            raise UsageError(f"--allocation: expected counts such as 3:3, got {allocation!r}") from None
         if len(counts) != circuits or any(c < 0 for c in counts) or sum(counts) != robots:
-            raise _usage_error(f"--allocation {allocation} does not split {robots} robots over {circuits} circuits")
+            raise UsageError(f"--allocation {allocation} does not split {robots} robots over {circuits} circuits")
     return [c + 1 for c, n in enumerate(counts) for _ in range(n)]
 
 
 def _python(*args: str) -> list[str]:
-    return [sys.executable, "-m", "tools.cli", *args]
+    return [sys.executable, "-m", "tools", *args]
 
 
 def agent_argv(robot_id: str, circuit: int, args, connect: list[str]) -> list[str]:
@@ -93,7 +90,7 @@ def check_qtable_dirs(args, robot_ids: list[str]) -> None:
     if args.qtables is not None:
         missing = [r for r in robot_ids if not (args.qtables / f"{r}.json").is_file()]
         if not args.qtables.is_dir() or missing:
-            raise _usage_error(f"--qtables {args.qtables}: no Q-table for {', '.join(missing) or 'any robot'}")
+            raise UsageError(f"--qtables {args.qtables}: no Q-table for {', '.join(missing) or 'any robot'}")
     if args.save_qtables is not None:
         args.save_qtables.mkdir(parents=True, exist_ok=True)
 
@@ -184,11 +181,28 @@ def _wait_for_token(session, key: str, child: subprocess.Popen, timeout: float) 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if child.poll() is not None:
-            raise _usage_error(f"the process that should offer {key} exited with status {child.returncode}")
+            raise UsageError(f"the process that should offer {key} exited with status {child.returncode}")
         if any(reply.ok is not None for reply in session.liveliness().get(key, timeout=0.5)):
             return
         time.sleep(0.05)
-    raise _usage_error(f"nothing offered {key} within {timeout:.0f} s")
+    raise UsageError(f"nothing offered {key} within {timeout:.0f} s")
+
+
+def _wait_for_listener(child: subprocess.Popen, endpoint: str, log: Path, timeout: float = 30.0) -> None:
+    """Until the world accepts connections; if it dies first, say why in one line."""
+    host, _, port = endpoint.partition("/")[2].rpartition(":")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if child.poll() is not None:
+            lines = log.read_text(errors="replace").strip().splitlines() if log.exists() else []
+            raise UsageError(f"the world exited with status {child.returncode}: "
+                             f"{lines[-1] if lines else 'no output'} (log: {log})")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise UsageError(f"the world did not listen on {endpoint} within {timeout:.0f} s (log: {log})")
 
 
 def _progress_bar(monitor: Monitor, world: subprocess.Popen, seconds: float, stop: threading.Event) -> None:
@@ -216,16 +230,16 @@ def cmd_run(args) -> int:
 
     seconds = sim_seconds(args, 3600.0)
     if args.scenario is not None and not args.scenario.is_file():
-        raise _usage_error(f"{args.scenario}: no such scenario file")
+        raise UsageError(f"{args.scenario}: no such scenario file")
     if args.out.exists() and not args.out.is_dir():
-        raise _usage_error(f"--out {args.out} is a file, not a directory")
+        raise UsageError(f"--out {args.out} is a file, not a directory")
     robot_ids = [wire.robot_id_of(args.first_index + i) for i in range(args.robots)]
     circuits = allocation_circuits(args.allocation, args.robots)
     check_qtable_dirs(args, robot_ids)
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
     for ep in listen:
         if tcp_port_in_use(ep):
-            raise _usage_error(f"cannot listen on {ep}: the port is in use")
+            raise UsageError(f"cannot listen on {ep}: the port is in use")
     run_dir = args.out / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
     (run_dir / "logs").mkdir(parents=True)
     if args.save_qtables is None:
@@ -238,6 +252,7 @@ def cmd_run(args) -> int:
     monitor = Monitor(keys)
     try:
         world = group.start("world", _world_argv(args, listen, seconds))
+        _wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
         with open_session(session_config("client", connect=connect), 15.0) as session:
             session.declare_subscriber(keys.all_events, monitor.on_event)
             session.declare_subscriber(keys.progress, monitor.on_progress)

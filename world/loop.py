@@ -58,7 +58,8 @@ class LockstepLoop:
         self.published: dict[str, int] = {}
         self._pending_joins: list[str] = []
         self._pending_values: tuple[float, ...] | None = None
-        self._state_every = max(1, round(world.scenario.clock.state_period / world.scenario.clock.dt))
+        clock = world.scenario.clock
+        self._state_every = max(1, round(clock.state_period / clock.dt))
         self.need_recorder = False
         self.recorder_present = False
 

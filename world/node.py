@@ -12,7 +12,7 @@ import zenoh
 from tools.session import open_session, session_config
 from world import protocol as wire
 from world.loop import FINISHED, RUNNING, LockstepLoop
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 from world.sim import World
 
 log = logging.getLogger("vchain.world")

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pymunk
 
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 
 _STALL_FRACTION = 0.3     # moving less than this share of the commanded distance is a stall
 _MIN_STALL_SPEED = 0.05   # m/s; below this command a robot is not trying to move

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from world.scenario import SINK, SOURCE, Scenario
+from world.protocol.scenario import SINK, SOURCE, Scenario
 
 
 @dataclass(frozen=True)

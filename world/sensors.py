@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 
 _PARALLEL_EPS = 1e-12     # a ray this close to parallel to a segment or slab never crosses it
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it

@@ -8,7 +8,7 @@ import numpy as np
 from world import protocol as wire
 from world.physics import Physics
 from world.referee import Arrival, Referee
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 from world.sensors import SensorModel
 
 _START_CLEARANCE = 0.7   # m between robot centres for a start pose to count as free

@@ -14,7 +14,7 @@ from world import protocol as wire
 
 
 def vchain_argv(*args: str) -> list[str]:
-    return [sys.executable, "-m", "tools.cli", *args]
+    return [sys.executable, "-m", "tools", *args]
 
 
 def vchain(*args: str, timeout: float = 120.0, check: bool = False) -> subprocess.CompletedProcess:

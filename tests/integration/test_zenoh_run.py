@@ -13,7 +13,7 @@ import zenoh
 from tools.analysis import read_events, summarize
 from tools.inproc import default_agents, run_inproc
 from world import protocol as wire
-from world.scenario import Scenario
+from world.protocol.scenario import Scenario
 
 from .conftest import vchain, wait_until
 

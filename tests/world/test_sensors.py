@@ -8,7 +8,7 @@ import numpy as np
 import pymunk
 import pytest
 
-from world.scenario import Arena, Scenario
+from world.protocol.scenario import Arena, Scenario
 from world.sensors import SensorFrame, SensorModel
 
 NO_NOISE = Scenario(laser=replace(Scenario().laser, noise_std=0.0))

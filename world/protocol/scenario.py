@@ -192,6 +192,8 @@ def _build(cls: type, table: dict, where: str):
 
 
 def validate(scenario: Scenario) -> Scenario:
+    if not scenario.beacons:
+        raise ScenarioError("beacons: need at least one source and one sink")
     ids = [b.id for b in scenario.beacons]
     if len(set(ids)) != len(ids):
         raise ScenarioError("beacons: ids must be unique")

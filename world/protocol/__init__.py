@@ -17,8 +17,8 @@ DEFAULT_NAMESPACE = "vc"
 MAX_PAYLOAD_BYTES = 1 << 20
 MAX_SPEED_ABS = 1e3  # anything beyond is garbage, not a command
 
-_ROBOT_ID = re.compile(r"^r(0|[1-9][0-9]{0,5})$")
-_NAMESPACE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+_ROBOT_ID = re.compile(r"r(0|[1-9][0-9]{0,5})")
+_NAMESPACE = re.compile(r"[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*")
 
 
 class ProtocolError(ValueError):
@@ -26,7 +26,7 @@ class ProtocolError(ValueError):
 
 
 def valid_robot_id(robot_id: str) -> bool:
-    return isinstance(robot_id, str) and bool(_ROBOT_ID.match(robot_id))
+    return isinstance(robot_id, str) and bool(_ROBOT_ID.fullmatch(robot_id))
 
 
 def robot_id_of(index: int) -> str:
@@ -38,7 +38,7 @@ def robot_index(robot_id: str) -> int:
 
 
 def check_namespace(namespace: str) -> str:
-    if not isinstance(namespace, str) or not _NAMESPACE.match(namespace):
+    if not isinstance(namespace, str) or not _NAMESPACE.fullmatch(namespace):
         raise ValueError(f"invalid namespace {namespace!r}: use letters, digits, '_', '-' and '/'")
     return namespace
 
@@ -174,6 +174,14 @@ def _rows(width: int, limit: int = 1024):
     return check
 
 
+def _list_of(check, limit: int = 100000):
+    def checked(value: Any) -> tuple:
+        if not isinstance(value, (list, tuple)) or len(value) > limit:
+            raise ProtocolError("expected a list")
+        return tuple(check(v) for v in value)
+    return checked
+
+
 def _float32_array(value: Any) -> np.ndarray:
     if not isinstance(value, (bytes, bytearray)) or len(value) % 4 or len(value) > 64 * 1024:
         raise ProtocolError("expected float32 bytes")
@@ -302,7 +310,7 @@ class RunEvent:
     phase: str
     robots: tuple[str, ...]
     seed: int
-    CHECKS: ClassVar = dict(stamp_ns=_int, phase=_str, robots=lambda v: tuple(_robot_id(r) for r in v),
+    CHECKS: ClassVar = dict(stamp_ns=_int, phase=_str, robots=_list_of(_robot_id),
                             seed=_int)
 
 
@@ -317,9 +325,8 @@ class WorldState:
     targets: tuple[int, ...]
     values: tuple[float, ...]
     CHECKS: ClassVar = dict(
-        stamp_ns=_int, tick=_int, robot_ids=lambda v: tuple(_robot_id(r) for r in v), poses=_rows(3, 100000),
-        carrying=lambda v: tuple(_bool(b) for b in v), targets=lambda v: tuple(_int(t) for t in v),
-        values=_floats())
+        stamp_ns=_int, tick=_int, robot_ids=_list_of(_robot_id), poses=_rows(3, 100000),
+        carrying=_list_of(_bool), targets=_list_of(_int), values=_floats())
 
 
 @message
@@ -384,11 +391,12 @@ def decode(payload: bytes | bytearray | memoryview, expected: type | None = None
         raise ProtocolError(f"not msgpack: {exc}") from None
     if not isinstance(body, dict):
         raise ProtocolError("message is not a map")
-    if body.get("v") != PROTOCOL_VERSION:
-        raise ProtocolError(f"protocol version {body.get('v')!r}, expected {PROTOCOL_VERSION}")
-    cls = _REGISTRY.get(body.get("type"))
+    version, name = body.get("v"), body.get("type")
+    if type(version) is not int or version != PROTOCOL_VERSION:
+        raise ProtocolError(f"protocol version {version!r}, expected {PROTOCOL_VERSION}")
+    cls = _REGISTRY.get(name) if isinstance(name, str) else None
     if cls is None:
-        raise ProtocolError(f"unknown message type {body.get('type')!r}")
+        raise ProtocolError(f"unknown message type {name!r}")
     if expected is not None and cls is not expected:
         raise ProtocolError(f"expected {expected.__name__}, got {cls.__name__}")
     values = {}

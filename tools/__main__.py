@@ -1,0 +1,6 @@
+"""`python -m tools` is `vchain`."""
+import sys
+
+from tools.cli import main
+
+sys.exit(main())
