@@ -44,6 +44,11 @@ class Summary:
         }
 
 
+def _group_size(state: str) -> int:
+    high, low = state.split(":")
+    return int(high) + int(low)
+
+
 def state_order(robots: int) -> list[str]:
     return [f"{h}:{robots - h}" for h in range(robots + 1)]
 
@@ -162,16 +167,13 @@ def summarize(events, start_s: float = 0.0, end_s: float | None = None, bin_s: f
 
 def format_table(summary: Summary) -> str:
     lines = [f"simulated time: {summary.duration_s / 3600:.2f} h, robots: {', '.join(summary.robots) or '-'}", ""]
-    present = max((int(k.split(':')[0]) + int(k.split(':')[1]) for k in summary.state_seconds if ":" in k),
-                  default=0)
     shares = summary.state_shares()
-    if present:
-        states = state_order(present)
-        lines.append("state (h:l)  " + "".join(f"{s:>7}" for s in states))
-        lines.append("time %       " + "".join(f"{shares.get(s, 0.0):7.1f}" for s in states))
-    others = sorted(k for k in shares if k not in state_order(present))
-    if others:
-        lines.append("other states " + ", ".join(f"{k} {shares[k]:.1f}%" for k in others))
+    sizes = sorted({_group_size(k) for k in shares}, reverse=True)
+    for size in sizes:   # one row per group size: a breakdown turns 3:3 into 3:2 or 2:3
+        states = state_order(size)
+        lines.append(f"state ({size} robots) " + "".join(f"{s:>7}" for s in states))
+        lines.append("time %" + " " * (len(f"state ({size} robots) ") - 6)
+                     + "".join(f"{shares.get(s, 0.0):7.1f}" for s in states))
     unassigned = summary.state_seconds.get("unassigned", 0.0)
     if unassigned:
         lines.append(f"unassigned   {unassigned:.0f} s (some robot had not reached a target yet)")

@@ -128,13 +128,15 @@ class RecordingWriter:
             raise ValueError("write to a finished recording")
         payload = bytes(payload)
         try:
-            decoded = protocol.decode(payload)
+            message_cls, stamp_ns = protocol.peek(payload)
+            if key not in self._channels:
+                protocol.decode(payload)   # the first payload on a key picks its schema: check it in full
         except ProtocolError:
-            decoded = None
+            message_cls, stamp_ns = None, None
             self.undecodable += 1
-        log_time = self._log_time_of(decoded)
+        log_time = self._log_time_of(stamp_ns)
         sequence = self.counts.get(key, 0)
-        self._mcap.add_message(self._channel_for(key, decoded), log_time=log_time, data=payload,
+        self._mcap.add_message(self._channel_for(key, message_cls), log_time=log_time, data=payload,
                                publish_time=log_time, sequence=sequence & 0xFFFFFFFF)
         self.counts[key] = sequence + 1
         self._unflushed += 1
@@ -162,17 +164,16 @@ class RecordingWriter:
         finally:
             self._file.close()
 
-    def _log_time_of(self, decoded: Any) -> int:
-        stamp_ns = getattr(decoded, "stamp_ns", None)
+    def _log_time_of(self, stamp_ns: int | None) -> int:
         if stamp_ns is not None:
             self._last_log_time = min(max(RECORDING_EPOCH_NS + stamp_ns, 0), _MAX_LOG_TIME)
         return self._last_log_time  # messages without a stamp sit at the last time seen
 
-    def _channel_for(self, key: str, decoded: Any) -> int:
+    def _channel_for(self, key: str, message_cls: type | None) -> int:
         # One channel per key: its schema comes from the first payload seen on it (0 = no schema).
         channel_id = self._channels.get(key)
         if channel_id is None:
-            schema_id = 0 if decoded is None else self._schema_for(type(decoded))
+            schema_id = 0 if message_cls is None else self._schema_for(message_cls)
             channel_id = self._mcap.register_channel(key, MessageEncoding.MessagePack, schema_id)
             self._channels[key] = channel_id
         return channel_id

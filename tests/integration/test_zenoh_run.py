@@ -48,7 +48,7 @@ def watch(session, net) -> EventLog:
 def test_run_prints_summary_and_records_what_it_summarises(tmp_path):
     result = vchain("run", "--robots", "3", "--sim-seconds", "120", "--out", str(tmp_path), "--seed", "3",
                     "--namespace", "test_run_main", check=True)
-    assert "state (h:l)" in result.stdout and "performance:" in result.stdout
+    assert "state (3 robots)" in result.stdout and "performance:" in result.stdout
     for robot_id in ("r0", "r1", "r2"):
         assert f"robot {robot_id} pid " in result.stderr
     (run_dir,) = tmp_path.iterdir()

@@ -212,6 +212,7 @@ def message(cls):
     cls = dataclass(frozen=True)(cls)
     missing = {f.name for f in fields(cls)} ^ set(cls.CHECKS)
     assert not missing, f"{cls.__name__}: checks and fields differ: {missing}"
+    cls.CHECKS = {f.name: cls.CHECKS[f.name] for f in fields(cls)}   # encode writes fields in this order
     _REGISTRY[cls.__name__] = cls
     return cls
 
@@ -372,17 +373,16 @@ def _wire_value(value: Any) -> Any:
 
 
 def encode(msg: Any) -> bytes:
-    name = type(msg).__name__
-    if name not in _REGISTRY:
-        raise TypeError(f"not a protocol message: {name}")
-    body = {"v": PROTOCOL_VERSION, "type": name}
-    for f in fields(msg):
-        body[f.name] = _wire_value(getattr(msg, f.name))
+    cls = type(msg)
+    if _REGISTRY.get(cls.__name__) is not cls:
+        raise TypeError(f"not a protocol message: {cls.__name__}")
+    body = {"v": PROTOCOL_VERSION, "type": cls.__name__}
+    for name in cls.CHECKS:   # field order, cached on the class
+        body[name] = _wire_value(getattr(msg, name))
     return msgpack.packb(body, use_bin_type=True)
 
 
-def decode(payload: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
-    """Decode and validate one message; raises ProtocolError on anything malformed."""
+def _unpack(payload: bytes | bytearray | memoryview) -> tuple[type, dict]:
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise ProtocolError(f"payload of {len(payload)} bytes is too large")
     try:
@@ -397,6 +397,19 @@ def decode(payload: bytes | bytearray | memoryview, expected: type | None = None
     cls = _REGISTRY.get(name) if isinstance(name, str) else None
     if cls is None:
         raise ProtocolError(f"unknown message type {name!r}")
+    return cls, body
+
+
+def peek(payload: bytes | bytearray | memoryview) -> tuple[type, int | None]:
+    """A payload's message type and stamp_ns without checking its other fields: cheap, for recorders."""
+    cls, body = _unpack(payload)
+    stamp_ns = body.get("stamp_ns")
+    return cls, stamp_ns if type(stamp_ns) is int else None
+
+
+def decode(payload: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
+    """Decode and validate one message; raises ProtocolError on anything malformed."""
+    cls, body = _unpack(payload)
     if expected is not None and cls is not expected:
         raise ProtocolError(f"expected {expected.__name__}, got {cls.__name__}")
     values = {}
