@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import threading
 from pathlib import Path
@@ -42,6 +43,16 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
     return value
+
+
+def circuit_values(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers such as 17,14; got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"values must be finite, got {text!r}")
+    return values
 
 
 def robot_id(text: str) -> str:
@@ -93,6 +104,8 @@ def add_world_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                         help="lockstep: step when every robot answered (deterministic, fast); "
                              "realtime: paced by the wall clock (default: %(default)s)")
+    parser.add_argument("--values", type=circuit_values, default=None, metavar="R1,R2",
+                        help="task value of each circuit at the start, e.g. 14,17 (default: the scenario's)")
     parser.add_argument("--speed", type=positive_float, default=1.0,
                         help="with --clock realtime: simulated seconds per wall second (default: %(default)s)")
 
@@ -182,11 +195,13 @@ def parse_values(assignments: list[str], circuits: int) -> tuple[float, ...]:
 
 def cmd_world(args) -> int:
     from world import node
-    from world.protocol.scenario import ScenarioError, load
+    from world.protocol.scenario import ScenarioError, load, validate
     from tools.session import tcp_port_in_use
 
     try:
         scenario = load(args.scenario)
+        if args.values is not None:
+            scenario = validate(scenario.with_values(args.values))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     listen = tuple(args.listen or ["tcp/127.0.0.1:7447"])

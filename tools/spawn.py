@@ -29,6 +29,23 @@ def add_agent_group_arguments(parser) -> None:
     parser.add_argument("--qtables", type=Path, help="directory of Q-tables (<id>.json) to start from")
     parser.add_argument("--save-qtables", type=Path, help="directory to save each robot's Q-table into")
     parser.add_argument("--first-index", type=int, default=0, help="ids start at r<first-index> (default: 0)")
+    parser.add_argument("--ids", type=robot_ids, help="exact robot ids, e.g. r0,r1,r3,r4,r5 (overrides the count)")
+
+
+def robot_ids(text: str) -> list[str]:
+    import argparse
+
+    ids = [part.strip() for part in text.split(",") if part.strip()]
+    bad = [r for r in ids if not wire.valid_robot_id(r)]
+    if not ids or bad or len(set(ids)) != len(ids):
+        raise argparse.ArgumentTypeError(f"expected distinct ids such as r0,r1,r3; got {text!r}")
+    return ids
+
+
+def group_ids(args, count: int) -> list[str]:
+    if args.ids:
+        return args.ids
+    return [wire.robot_id_of(args.first_index + i) for i in range(count)]
 
 
 def add_run_arguments(parser) -> None:
@@ -41,6 +58,9 @@ def add_run_arguments(parser) -> None:
     parser.add_argument("--record", dest="record", action="store_true", default=True,
                         help="record the whole namespace to OUT/run.mcap (default)")
     parser.add_argument("--no-record", dest="record", action="store_false", help="do not record")
+    parser.add_argument("--transport", choices=("zenoh", "inproc"), default="zenoh",
+                        help="zenoh: one OS process per robot (default); inproc: the same cores and bytes in "
+                             "this process, no Zenoh (for batches; same results for the same seed)")
     parser.add_argument("--out", type=Path, default=Path("runs"),
                         help="directory under which a run directory is made (default: %(default)s)")
     add_network(parser, listen=True)
@@ -148,6 +168,8 @@ def _world_argv(args, listen: list[str], seconds: float) -> list[str]:
         argv += ["--connect", ep]
     if args.scenario is not None:
         argv += ["--scenario", str(args.scenario)]
+    if args.values is not None:
+        argv += ["--values", ",".join(f"{v:g}" for v in args.values)]
     if args.record:
         argv += ["--wait-recorder"]
     return argv
@@ -233,7 +255,8 @@ def cmd_run(args) -> int:
         raise UsageError(f"{args.scenario}: no such scenario file")
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} is a file, not a directory")
-    robot_ids = [wire.robot_id_of(args.first_index + i) for i in range(args.robots)]
+    robot_ids = group_ids(args, args.robots)
+    args.robots = len(robot_ids)
     circuits = allocation_circuits(args.allocation, args.robots)
     check_qtable_dirs(args, robot_ids)
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
@@ -245,6 +268,8 @@ def cmd_run(args) -> int:
     if args.save_qtables is None:
         args.save_qtables = run_dir / "qtables"
         args.save_qtables.mkdir()
+    if args.transport == "inproc":
+        return _run_inproc(args, robot_ids, circuits, seconds, run_dir)
     connect = [ep.replace("0.0.0.0", "127.0.0.1") for ep in listen[:1]]
     group = ProcessGroup(run_dir / "logs")
     stop = stop_on_signals()
@@ -278,6 +303,50 @@ def cmd_run(args) -> int:
     return _report(monitor, run_dir, recording if args.record else None, world.returncode)
 
 
+def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float, run_dir: Path) -> int:
+    from tqdm import tqdm
+
+    from robot_agent.node import AgentOptions
+    from tools.inproc import run_inproc
+    from tools.recorder import RecordingWriter
+    from world.protocol.scenario import ScenarioError, load, validate
+
+    try:
+        scenario = load(args.scenario)
+        if args.values is not None:
+            scenario = validate(scenario.with_values(args.values))
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    options = [AgentOptions(robot_id=r, controller=args.controller, circuit=c, seed=args.seed,
+                            qtable=None if args.qtables is None else args.qtables / f"{r}.json",
+                            save_qtable=args.save_qtables / f"{r}.json")
+               for r, c in zip(robot_ids, circuits)]
+    monitor = Monitor(wire.Keys(args.namespace))
+    recording = run_dir / "run.mcap" if args.record else None
+    writer = RecordingWriter(recording, metadata={"namespace": args.namespace}) if recording else None
+    events_prefix = f"{args.namespace}/world/event/"
+
+    def sink(key: str, payload: bytes) -> None:
+        if writer is not None:
+            writer.write(key, payload)
+        if key.startswith(events_prefix):
+            monitor.events.append(wire.decode(payload))
+
+    with tqdm(total=round(seconds), unit="sim s", desc="simulating (inproc)", file=sys.stderr,
+              mininterval=0.5) as bar:
+        def on_tick(loop) -> None:
+            if loop.world.tick % 50 == 0:
+                bar.n = round(loop.world.stamp_ns / 1e9)
+                bar.refresh()
+        try:
+            run_inproc(scenario, options, args.seed, seconds, args.namespace, sink, on_tick)
+        finally:
+            if writer is not None:
+                writer.finish()
+        bar.n = bar.total
+    return _report(monitor, run_dir, recording, 0)
+
+
 def _forward_stop(stop: threading.Event, group: ProcessGroup) -> None:
     stop.wait()
     group.signal("world", signal.SIGINT)
@@ -301,8 +370,8 @@ def _report(monitor: Monitor, run_dir: Path, recording: Path | None, world_statu
 def cmd_agents(args) -> int:
     from tools.cli import stop_on_signals
 
-    robot_ids = [wire.robot_id_of(args.first_index + i) for i in range(args.count)]
-    circuits = allocation_circuits(args.allocation, args.count)
+    robot_ids = group_ids(args, args.count)
+    circuits = allocation_circuits(args.allocation, len(robot_ids))
     check_qtable_dirs(args, robot_ids)
     if args.logs is not None:
         args.logs.mkdir(parents=True, exist_ok=True)

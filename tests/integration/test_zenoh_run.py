@@ -11,9 +11,8 @@ import pytest
 import zenoh
 
 from tools.analysis import read_events, summarize
-from tools.inproc import default_agents, run_inproc
+from tools.recorder import read_recording
 from world import protocol as wire
-from world.protocol.scenario import Scenario
 
 from .conftest import vchain, wait_until
 
@@ -79,22 +78,35 @@ def test_kill_9_of_an_agent_removes_it_and_the_run_goes_on(net, processes):
     assert arrivals_after and {a.robot_id for a in arrivals_after} <= {"r0", "r2"}
 
 
-def _run_summary(tmp_path, name: str, seed: int) -> dict:
+def _run(tmp_path, name: str, seed: int, *extra: str):
     out = tmp_path / name
-    vchain("run", "--robots", "3", "--sim-seconds", "90", "--no-record", "--out", str(out), "--seed", str(seed),
-           "--namespace", f"test_det_{name}", check=True)
+    vchain("run", "--robots", "3", "--sim-seconds", "120", "--out", str(out), "--seed", str(seed),
+           "--namespace", "test_det", *extra, check=True)
     (run_dir,) = out.iterdir()
-    return json.loads((run_dir / "summary.json").read_text())
+    return json.loads((run_dir / "summary.json").read_text()), run_dir
 
 
-def test_same_seed_gives_same_summary_over_zenoh_and_in_process(tmp_path):
-    first = _run_summary(tmp_path, "a", seed=11)
-    second = _run_summary(tmp_path, "b", seed=11)
-    assert first == second
-    events = []
-    run_inproc(Scenario(), default_agents(3, seed=11), 11, 90.0,
-               sink=lambda key, payload: events.append(wire.decode(payload)) if "/world/event/" in key else None)
-    assert json.loads(json.dumps(summarize(events).to_json())) == first
+def _payloads_by_key(recording) -> dict[str, list[bytes]]:
+    by_key: dict[str, list[bytes]] = {}
+    for topic, _, payload in read_recording(recording):
+        if not topic.endswith("/progress"):   # progress carries wall-clock time
+            by_key.setdefault(topic, []).append(payload)
+    return by_key
+
+
+def test_same_seed_gives_same_run_over_zenoh_twice_and_in_process(tmp_path):
+    first, first_dir = _run(tmp_path, "a", 11)
+    second, _ = _run(tmp_path, "b", 11, "--no-record")
+    inproc, inproc_dir = _run(tmp_path, "c", 11, "--transport", "inproc")
+    other_seed, _ = _run(tmp_path, "d", 12, "--no-record", "--transport", "inproc")
+    assert first == second == inproc
+    assert other_seed != first
+    zenoh_messages = _payloads_by_key(first_dir / "run.mcap")
+    assert zenoh_messages == _payloads_by_key(inproc_dir / "run.mcap")
+    assert len(zenoh_messages["test_det/robot/r0/obs"]) == 1201
+    for robot_id in ("r0", "r1", "r2"):
+        assert (first_dir / "qtables" / f"{robot_id}.json").read_text() == \
+            (inproc_dir / "qtables" / f"{robot_id}.json").read_text()
 
 
 def test_world_drops_bad_commands_and_keeps_stepping(net, processes):
