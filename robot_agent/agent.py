@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_agent.behaviours import AVOID, DriveLimits, Laser, MotorState, approach
+from robot_agent.behaviours import DriveLimits, Laser, MotorState, approach, waypoint
 from robot_agent.policies import Action, QLearning, RandomChoice, Static
 from world import protocol as wire
 from world.protocol.scenario import SINK, SOURCE, Scenario
@@ -43,7 +43,7 @@ class Tally:
     avoidances: int = 0
     avoidances_since_decision: int = 0
     decisions: int = 0
-    clear_ticks: int = 10 ** 9
+    ticks_clear: int = 10 ** 9
 
 
 class Agent:
@@ -55,9 +55,10 @@ class Agent:
         self.policy = policy
         self.rng = rng
         self.actions = actions_of(scenario)
-        self.laser = Laser(scenario.laser.beams, scenario.laser.fov_deg)
+        self.laser = Laser(scenario.laser.beams, scenario.laser.fov_deg, scenario.avoidance.front_half_angle_deg)
         self.limits = DriveLimits(scenario.robot.max_speed, scenario.robot.max_turn_rate,
-                                  scenario.avoidance.laser_proximity)
+                                  scenario.avoidance.avoid_distance)
+        self.walls = scenario.arena.walls
         self.motor = MotorState()
         self.tally = Tally()
         self.action: Action | None = None
@@ -73,9 +74,10 @@ class Agent:
         status = None
         if obs.arrival is not None or self.action is None or self.action.role != (SINK if obs.carrying else SOURCE):
             status = self._decide(obs)
-        linear, angular, low_level = approach(obs, self.action.beacon_id, self._positions[self.action.beacon_id],
-                                              self.laser, self.limits, self.motor, self.rng)
-        self._count_avoidance(obs, low_level == AVOID)
+        goal = waypoint(obs.pose, self._positions[self.action.beacon_id], self.walls)
+        linear, angular, low_level = approach(obs, self.action.beacon_id, goal, self.laser, self.limits,
+                                              self.motor, self.rng)
+        self._count_avoidance(obs)
         command = wire.Command(obs.tick, obs.stamp_ns, self.robot_id, linear, angular, self.action.beacon_id,
                                f"{self.action.name}: {low_level}")
         return command, status
@@ -94,14 +96,19 @@ class Agent:
         self.action = self.actions[self.policy.choose(next_state, applicable)]
         return self.status(obs.stamp_ns, obs.carrying)
 
-    def _count_avoidance(self, obs: wire.Observation, avoiding: bool) -> None:
-        marking_range = self.scenario.avoidance.marking_range
-        robot_close = any(blob[1] <= marking_range for blob in obs.blobs)
-        if avoiding and robot_close and self.tally.clear_ticks >= self._rearm_ticks:
-            self.tally.avoidances += 1
-            self.tally.avoidances_since_decision += 1
-        # One encounter is one avoidance: it ends only once no robot has been close for the rearm time.
-        self.tally.clear_ticks = 0 if robot_close else self.tally.clear_ticks + 1
+    def _count_avoidance(self, obs: wire.Observation) -> None:
+        """The paper's avoidance of a robot: something within laser_proximity ahead while a colour marking
+        is in view. One avoidance lasts until the condition has been clear for rearm_seconds."""
+        rule = self.scenario.avoidance
+        tally = self.tally
+        close = self.laser.front_clearance(obs.laser_ranges) < rule.laser_proximity
+        if close and any(blob[1] <= rule.marking_range for blob in obs.blobs):
+            if tally.ticks_clear >= self._rearm_ticks:
+                tally.avoidances += 1
+                tally.avoidances_since_decision += 1
+            tally.ticks_clear = 0
+        else:
+            tally.ticks_clear += 1
 
     def status(self, stamp_ns: int, carrying: bool) -> wire.AgentStatus:
         return wire.AgentStatus(

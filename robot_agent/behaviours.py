@@ -7,13 +7,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ESCAPE, AVOID, VISIBLE_TARGET, TARGET_LOCATION = "escape", "avoid", "visible-target", "target-location"
+ESCAPE, AVOID, DETOUR = "escape", "avoid", "detour"
+VISIBLE_TARGET, TARGET_LOCATION = "visible-target", "target-location"
 
-_FRONT_HALF_ANGLE = math.radians(30.0)   # what is "ahead" for obstacle avoidance
 _SIDE_HALF_ANGLE = math.radians(90.0)    # what counts when choosing the freer side
 _STALL_TICKS_BEFORE_ESCAPE = 5
 _AVOID_TICKS_BEFORE_ESCAPE = 40          # a robot that cannot get clear for this long backs off instead
 _ESCAPE_TICKS = 12
+_DETOUR_TICKS = 8                        # after avoiding, hold the new heading this long so robots get past
+_NO_PROGRESS_TICKS = 100                 # no 0.3 m closer to the target in this long: a deadlock, escape
+_PROGRESS_STEP = 0.3                     # m
+_WAYPOINT_MARGIN = 0.7                   # m past the end of an inner wall, to get round it
+_BODY_CLEARANCE = 0.4                    # m
+_TARGET_WALL_MARGIN = 0.25               # m in front of a visible target that still counts as an obstacle
 _ESCAPE_SPEED = -0.15                    # m/s, backing off
 _CREEP_DISTANCE = 0.35                   # m; closer than this ahead, turn on the spot
 
@@ -32,15 +38,19 @@ class MotorState:
     avoid_turn: float = 0.0       # committed turn direction while avoiding; 0 when not avoiding
     escape_ticks: int = 0
     escape_turn: float = 1.0
+    detour_ticks: int = 0
+    goal: tuple = ()
+    best_distance: float = math.inf
+    ticks_without_progress: int = 0
 
 
 class Laser:
     """Beam geometry of the robot's own laser, computed once."""
 
-    def __init__(self, beams: int, fov_deg: float):
+    def __init__(self, beams: int, fov_deg: float, front_half_angle_deg: float = 30.0):
         half = math.radians(fov_deg) / 2
         self.angles = np.linspace(-half, half, beams)
-        self.front = np.flatnonzero(np.abs(self.angles) <= _FRONT_HALF_ANGLE)
+        self.front = np.flatnonzero(np.abs(self.angles) <= math.radians(front_half_angle_deg) + 1e-9)
         side = np.abs(self.angles) <= _SIDE_HALF_ANGLE
         self.right = np.flatnonzero(side & (self.angles < 0))
         self.left = np.flatnonzero(side & (self.angles > 0))
@@ -59,25 +69,44 @@ def _steer(heading_error: float, limits: DriveLimits) -> tuple[float, float]:
     return linear, angular
 
 
+def track_progress(state: MotorState, goal: tuple, distance: float) -> None:
+    """Watch for deadlocks: robots that avoid each other forever without getting closer to where they go."""
+    if goal != state.goal:
+        state.goal, state.best_distance, state.ticks_without_progress = goal, distance, 0
+    elif distance < state.best_distance - _PROGRESS_STEP:
+        state.best_distance, state.ticks_without_progress = distance, 0
+    else:
+        state.ticks_without_progress += 1
+
+
 def escape(state: MotorState, stalled: bool, limits: DriveLimits,
            rng: np.random.Generator) -> tuple[float, float] | None:
-    """Back off with a turn after being stuck (stalled, or unable to get clear); None when not escaping."""
+    """Back off with a turn after being stuck (stalled, unable to get clear, or deadlocked); then detour."""
     state.stalled_ticks = state.stalled_ticks + 1 if stalled else 0
-    stuck = state.stalled_ticks >= _STALL_TICKS_BEFORE_ESCAPE or state.avoid_ticks >= _AVOID_TICKS_BEFORE_ESCAPE
+    stuck = (state.stalled_ticks >= _STALL_TICKS_BEFORE_ESCAPE or state.avoid_ticks >= _AVOID_TICKS_BEFORE_ESCAPE
+             or state.ticks_without_progress >= _NO_PROGRESS_TICKS)
     if state.escape_ticks == 0 and stuck:
         state.escape_ticks = _ESCAPE_TICKS
         state.escape_turn = 1.0 if rng.random() < 0.5 else -1.0
     if state.escape_ticks == 0:
         return None
     state.escape_ticks -= 1
-    state.stalled_ticks = state.avoid_ticks = 0
+    state.stalled_ticks = state.avoid_ticks = state.ticks_without_progress = 0
+    if state.escape_ticks == 0:
+        state.detour_ticks = 2 * _DETOUR_TICKS
     return max(_ESCAPE_SPEED, -limits.max_speed), min(0.8, limits.max_turn_rate) * state.escape_turn
 
 
-def avoid(laser: Laser, laser_ranges: np.ndarray, limits: DriveLimits, state: MotorState) -> tuple[float, float] | None:
-    """Turn toward the freer side when something is close ahead, and keep that side until clear (no dithering)."""
+def avoid(laser: Laser, laser_ranges: np.ndarray, limits: DriveLimits, state: MotorState,
+          target_range: float = math.inf) -> tuple[float, float] | None:
+    """Turn toward the freer side when something is close ahead, and keep that side until clear (no dithering).
+
+    Near a visible target only what stands between the robot and the target counts, not the wall it is on.
+    """
     clearance = laser.front_clearance(laser_ranges)
-    if clearance >= limits.avoid_distance:
+    if clearance >= min(limits.avoid_distance, target_range - _TARGET_WALL_MARGIN):
+        if state.avoid_turn != 0.0:
+            state.detour_ticks = _DETOUR_TICKS
         state.avoid_turn = 0.0
         state.avoid_ticks = 0
         return None
@@ -91,12 +120,25 @@ def avoid(laser: Laser, laser_ranges: np.ndarray, limits: DriveLimits, state: Mo
     return linear, state.avoid_turn * limits.max_turn_rate
 
 
-def visible_target(beacons, target_id: int, limits: DriveLimits) -> tuple[float, float] | None:
-    """Steer on the bearing of the target beacon when its id is read."""
-    for beacon_id, _, bearing in beacons:
+def detour(state: MotorState, limits: DriveLimits) -> tuple[float, float] | None:
+    """Straight on along the heading that avoidance found, instead of swinging back into the other robot."""
+    if state.detour_ticks == 0:
+        return None
+    state.detour_ticks -= 1
+    return 0.6 * limits.max_speed, 0.0
+
+
+def sighting(beacons, target_id: int) -> tuple[float, float] | None:
+    """(range, bearing) of the target beacon when its id is read, else None."""
+    for beacon_id, distance, bearing in beacons:
         if int(beacon_id) == target_id:
-            return _steer(bearing, limits)
+            return distance, bearing
     return None
+
+
+def visible_target(target: tuple[float, float] | None, limits: DriveLimits) -> tuple[float, float] | None:
+    """Steer on the bearing of the target beacon when its id is read."""
+    return None if target is None else _steer(target[1], limits)
 
 
 def target_location(pose, target_xy: tuple[float, float], limits: DriveLimits) -> tuple[float, float]:
@@ -106,16 +148,52 @@ def target_location(pose, target_xy: tuple[float, float], limits: DriveLimits) -
     return _steer(_wrap(bearing - heading), limits)
 
 
+def _crosses(a: tuple[float, float], b: tuple[float, float], wall) -> bool:
+    """True when segment a-b properly crosses the wall segment."""
+    (ax, ay), (bx, by) = a, b
+    cx, cy, dx, dy = wall
+
+    def side(px, py, qx, qy, rx, ry):
+        return (qx - px) * (ry - py) - (qy - py) * (rx - px)
+
+    return (side(ax, ay, bx, by, cx, cy) * side(ax, ay, bx, by, dx, dy) < 0
+            and side(cx, cy, dx, dy, ax, ay) * side(cx, cy, dx, dy, bx, by) < 0)
+
+
+def waypoint(pose, target_xy: tuple[float, float], walls) -> tuple[float, float]:
+    """Where target-location approach heads: the target, or, when an inner wall of the known map is in the
+    way, a point just past whichever end of that wall makes the shorter way round."""
+    here = (pose[0], pose[1])
+    for x1, y1, x2, y2 in walls:
+        length = math.hypot(x2 - x1, y2 - y1) or 1.0
+        ux, uy = (x2 - x1) / length, (y2 - y1) / length
+        # The wall grown by a body width at each end: a path that only grazes its end is blocked too.
+        grown = (x1 - ux * _BODY_CLEARANCE, y1 - uy * _BODY_CLEARANCE, x2 + ux * _BODY_CLEARANCE,
+                 y2 + uy * _BODY_CLEARANCE)
+        if not _crosses(here, target_xy, grown):
+            continue
+        ends = [(x1 - ux * _WAYPOINT_MARGIN, y1 - uy * _WAYPOINT_MARGIN),
+                (x2 + ux * _WAYPOINT_MARGIN, y2 + uy * _WAYPOINT_MARGIN)]
+        return min(ends, key=lambda e: math.dist(here, e) + math.dist(e, target_xy))
+    return target_xy
+
+
 def approach(observation, target_id: int, target_xy: tuple[float, float], laser: Laser, limits: DriveLimits,
              state: MotorState, rng: np.random.Generator) -> tuple[float, float, str]:
     """One high-level approach behaviour: the first low-level behaviour that applies wins."""
+    x, y, _ = observation.pose
+    track_progress(state, (target_id, target_xy), math.hypot(target_xy[0] - x, target_xy[1] - y))
     command = escape(state, observation.stalled, limits, rng)
     if command is not None:
         return command[0], command[1], ESCAPE
-    command = avoid(laser, observation.laser_ranges, limits, state)
+    target = sighting(observation.beacons, target_id)
+    command = avoid(laser, observation.laser_ranges, limits, state, math.inf if target is None else target[0])
     if command is not None:
         return command[0], command[1], AVOID
-    command = visible_target(observation.beacons, target_id, limits)
+    command = detour(state, limits)
+    if command is not None:
+        return command[0], command[1], DETOUR
+    command = visible_target(target, limits)
     if command is not None:
         return command[0], command[1], VISIBLE_TARGET
     linear, angular = target_location(observation.pose, target_xy, limits)

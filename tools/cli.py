@@ -175,6 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--sim-seconds", type=positive_float, default=300.0,
                        help="simulated seconds per configuration (default: %(default)s)")
     bench.add_argument("--json", action="store_true", help="one JSON record per configuration")
+
+    from tools import experiments
+    experiment = commands.add_parser("experiment", help="the paper's experiments (6.1-6.4) in parallel, with report",
+                                     description="Run the paper's experiments as batches of trials in parallel, then "
+                                     "write per-trial JSON, CSVs, figures and report.md (the paper's numbers next "
+                                     "to ours, with a t-test per claim) into --out.")
+    experiments.add_arguments(experiment)
     return parser
 
 
@@ -297,9 +304,11 @@ def main(argv: list[str] | None = None) -> int:
     from tools.session import SessionError
 
     from tools import bench
+    from tools import experiments
 
     handlers = {"bench": bench.main, "run": spawn.cmd_run, "world": cmd_world, "agent": cmd_agent, "agents": spawn.cmd_agents,
-                "analyze": cmd_analyze, "set-values": cmd_set_values}
+                "analyze": cmd_analyze, "set-values": cmd_set_values,
+                "experiment": experiments.cmd_experiment}
     try:
         return handlers[args.command](args)
     except (UsageError, SessionError) as exc:

@@ -64,12 +64,14 @@ class Physics:
         angular = np.clip(velocities[:, 1], -limits.max_turn_rate, limits.max_turn_rate)
         before = self.poses(robot_ids)[:, :2]
         bodies = [self.bodies[r] for r in robot_ids]
+        # Wheel speeds are set once a tick (pymunk attribute writes are slow); contacts act at every substep.
+        headings = np.array([body.angle for body in bodies])
+        vx, vy = (linear * np.cos(headings)).tolist(), (linear * np.sin(headings)).tolist()
+        for body, x_speed, y_speed, w in zip(bodies, vx, vy, angular.tolist()):
+            body.velocity = (x_speed, y_speed)
+            body.angular_velocity = w
         sub_dt = dt / substeps
         for _ in range(substeps):
-            for body, v, w in zip(bodies, linear, angular):
-                heading = body.angle
-                body.velocity = (v * math.cos(heading), v * math.sin(heading))
-                body.angular_velocity = w
             self.space.step(sub_dt)
         for body in bodies:
             body.angle = math.remainder(body.angle, math.tau)

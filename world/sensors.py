@@ -122,13 +122,17 @@ class SensorModel:
         """(N, 4): centre x, centre y, cos heading, sin heading of each robot rectangle."""
         return np.column_stack([poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2])])
 
-    def sense(self, poses: np.ndarray, rng: np.random.Generator) -> SensorFrame:
-        """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise."""
+    def sense(self, poses: np.ndarray, rng: np.random.Generator, laser: bool = True) -> SensorFrame:
+        """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise.
+
+        With laser=False only the colour blobs are computed (laser and beacons are None): the laser and the
+        beacon finder it drives run slower than the camera.
+        """
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         frames = self.robot_frames(poses)
         return SensorFrame(
-            laser_ranges=self.laser_ranges(frames, rng),
-            beacons=self.beacon_readings(frames),
+            laser_ranges=self.laser_ranges(frames, rng) if laser else None,
+            beacons=self.beacon_readings(frames) if laser else None,
             blobs=self.blob_readings(frames),
         )
 

@@ -9,7 +9,7 @@ from world import protocol as wire
 from world.physics import Physics
 from world.referee import Arrival, Referee
 from world.protocol.scenario import Scenario
-from world.sensors import SensorModel
+from world.sensors import SensorFrame, SensorModel
 
 _START_CLEARANCE = 0.7   # m between robot centres for a start pose to count as free
 
@@ -30,6 +30,8 @@ class World:
         self.stalled: dict[str, bool] = {}
         self.arrivals: dict[str, Arrival] = {}   # reached during the last step, reported in the next observation
         self.dt_ns = int(round(scenario.clock.dt * 1e9))
+        self._laser_every = round(1.0 / (scenario.laser.rate_hz * scenario.clock.dt))
+        self._last_scan: tuple[list[str], object] | None = None   # (robot ids, SensorFrame) of the last laser
 
     @property
     def stamp_ns(self) -> int:
@@ -108,7 +110,7 @@ class World:
         if not ids:
             return {}
         poses = self.physics.poses(ids)
-        frame = self.sensors.sense(poses, self.rng)
+        frame = self._sense(ids, poses)
         odometry = self._odometry(poses)
         observations = {}
         for row, robot_id in enumerate(ids):
@@ -121,6 +123,19 @@ class World:
                 arrival=None if arrival is None else (float(arrival.target), float(arrival.circuit), arrival.reward),
                 final=final)
         return observations
+
+    def _sense(self, ids: list[str], poses: np.ndarray) -> SensorFrame:
+        """The camera every tick; the laser (and the beacon finder it drives) at its own, slower rate.
+
+        Between laser updates a robot gets its last scan again, as from the real 5 Hz SICK.
+        """
+        laser_due = self._last_scan is None or self._last_scan[0] != ids or self.tick % self._laser_every == 0
+        frame = self.sensors.sense(poses, self.rng, laser=laser_due)
+        if laser_due:
+            self._last_scan = (list(ids), frame)
+            return frame
+        last = self._last_scan[1]
+        return SensorFrame(last.laser_ranges, last.beacons, frame.blobs)
 
     def _odometry(self, poses: np.ndarray) -> np.ndarray:
         noise = self.scenario.odometry

@@ -178,10 +178,10 @@ def test_avoidance_counts_again_after_rearm_time_clear():
     assert ticker.agent.tally.avoidances == 2
 
 
-def test_avoidance_does_not_count_again_before_rearm_time():
+def test_avoid_episodes_starting_within_the_rearm_time_are_one_avoidance():
     ticker = Ticker(make_agent())
     ticker.avoid()
-    ticker.clear(REARM_TICKS - 1)
+    ticker.clear(REARM_TICKS - 2)   # the second episode starts REARM_TICKS - 1 ticks after the first
     ticker.avoid()
     assert ticker.agent.tally.avoidances == 1
 
@@ -236,7 +236,7 @@ def test_punishment_applies_only_to_the_leg_it_happened_on():
 
 
 # ---------------------------------------------------------------- behaviours
-LIMITS = DriveLimits(SCENARIO.robot.max_speed, SCENARIO.robot.max_turn_rate, SCENARIO.avoidance.laser_proximity)
+LIMITS = DriveLimits(SCENARIO.robot.max_speed, SCENARIO.robot.max_turn_rate, SCENARIO.avoidance.avoid_distance)
 LASER = Laser(BEAMS, SCENARIO.laser.fov_deg)
 FAR_TARGET = (11.0, 4.0)
 

@@ -8,10 +8,13 @@ import numpy as np
 import pymunk
 import pytest
 
-from world.protocol.scenario import Arena, Scenario
+from world.protocol.scenario import SINK, SOURCE, Arena, Beacon, Scenario
 from world.sensors import SensorFrame, SensorModel
 
-NO_NOISE = Scenario(laser=replace(Scenario().laser, noise_std=0.0))
+# An open arena with a beacon at mid-height of each end wall, so the geometry below is easy to work out.
+NO_NOISE = Scenario(arena=Arena(), laser=replace(Scenario().laser, noise_std=0.0),
+                    beacons=(Beacon(0, 1, SOURCE, 0.0, 6.0), Beacon(1, 1, SINK, 12.0, 6.0),
+                             Beacon(2, 2, SOURCE, 0.0, 2.0), Beacon(3, 2, SINK, 12.0, 2.0)))
 RNG = np.random.default_rng(0)
 CENTRE, RIGHT, LEFT = 90, 0, 180   # beam indices of the default 181-beam laser
 
@@ -280,6 +283,6 @@ def test_same_seed_gives_identical_readings():
 def test_noise_has_the_configured_spread():
     poses = np.array([(6.0, 4.0, 0.0)])
     clean = SensorModel(NO_NOISE).sense(poses, RNG).laser_ranges
-    noisy = SensorModel(Scenario()).sense(poses, np.random.default_rng(5)).laser_ranges
+    noisy = SensorModel(replace(NO_NOISE, laser=Scenario().laser)).sense(poses, np.random.default_rng(5)).laser_ranges
     residual = (noisy - clean)[clean < 7.9]
     assert 0.007 < residual.std() < 0.013

@@ -156,21 +156,34 @@ def _robot_id(value: Any) -> str:
     return value
 
 
+def _number_list(value: Any, count: int | None, limit: float) -> tuple[float, ...]:
+    # The hot path of every observation: exact class tests (bool is not a number here), NaN fails the range test.
+    if value.__class__ not in (list, tuple) or len(value) > 4096:
+        raise ProtocolError("expected a list of numbers")
+    if count is not None and len(value) != count:
+        raise ProtocolError(f"expected {count} numbers, got {len(value)}")
+    numbers = []
+    for v in value:
+        cls = v.__class__
+        if cls is not float and cls is not int:
+            raise ProtocolError(f"expected a number, got {cls.__name__}")
+        if not -limit <= v <= limit:
+            raise ProtocolError(f"number out of range: {v}")
+        numbers.append(float(v))
+    return tuple(numbers)
+
+
 def _floats(count: int | None = None, limit: float = 1e9):
     def check(value: Any) -> tuple[float, ...]:
-        if not isinstance(value, (list, tuple)) or len(value) > 4096:
-            raise ProtocolError("expected a list of numbers")
-        if count is not None and len(value) != count:
-            raise ProtocolError(f"expected {count} numbers, got {len(value)}")
-        return tuple(_finite(v, limit) for v in value)
+        return _number_list(value, count, limit)
     return check
 
 
 def _rows(width: int, limit: int = 1024):
     def check(value: Any) -> tuple[tuple[float, ...], ...]:
-        if not isinstance(value, (list, tuple)) or len(value) > limit:
+        if value.__class__ not in (list, tuple) or len(value) > limit:
             raise ProtocolError("expected a list of rows")
-        return tuple(_floats(width)(row) for row in value)
+        return tuple(_number_list(row, width, 1e9) for row in value)
     return check
 
 

@@ -55,6 +55,7 @@ class Laser:
     fov_deg: float = 180.0
     max_range: float = 8.0
     noise_std: float = 0.01      # m, Gaussian per beam
+    rate_hz: float = 5.0         # the SICK of the paper's era; the beacon finder reads its scans
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ class BeaconFinder:
 class BlobFinder:
     fov_deg: float = 60.0
     max_range: float = 8.0
-    image_width: int = 160       # pixels, for the apparent size of a blob
+    image_width: int = 160       # pixels, for the apparent size of a blob (10 Hz: every control tick)
 
 
 @dataclass(frozen=True)
@@ -95,9 +96,13 @@ class Learning:
 
 @dataclass(frozen=True)
 class Avoidance:
-    laser_proximity: float = 0.6     # m: obstacle avoidance engages below this, in the front half
-    marking_range: float = 1.5       # m: a colour blob this close makes it an avoidance of a robot
-    rearm_seconds: float = 1.0       # a new avoidance counts only after this long clear
+    """The paper's avoidance of another robot (a minimum laser proximity together with a visible colour
+    marking), which is punished, and the obstacle-avoidance behaviour, which is how robots get by."""
+    laser_proximity: float = 1.0         # m: something this close ahead ...
+    marking_range: float = 8.0           # ... while a colour marking is seen this close: an avoidance
+    rearm_seconds: float = 0.5           # the condition must clear this long before the next one counts
+    front_half_angle_deg: float = 30.0   # what "ahead" means, for both
+    avoid_distance: float = 0.6          # m: obstacle avoidance steers away below this
 
 
 @dataclass(frozen=True)
@@ -110,10 +115,12 @@ class Clock:
 @dataclass(frozen=True)
 class Scenario:
     name: str = "paper"
-    arena: Arena = field(default_factory=Arena)
+    # Each circuit runs along a 1.6 m corridor, open at both ends so robots can cross between circuits:
+    # robots on one circuit must get past each other there, so interference grows with their number.
+    arena: Arena = field(default_factory=lambda: Arena(walls=((1.5, 6.4, 10.5, 6.4), (1.5, 1.6, 10.5, 1.6))))
     beacons: tuple[Beacon, ...] = (
-        Beacon(0, 1, SOURCE, 0.0, 6.0), Beacon(1, 1, SINK, 12.0, 6.0),
-        Beacon(2, 2, SOURCE, 0.0, 2.0), Beacon(3, 2, SINK, 12.0, 2.0),
+        Beacon(0, 1, SOURCE, 0.0, 7.2), Beacon(1, 1, SINK, 12.0, 7.2),
+        Beacon(2, 2, SOURCE, 0.0, 0.8), Beacon(3, 2, SINK, 12.0, 0.8),
     )
     start_poses: tuple[Pose, ...] = tuple(
         Pose(x, y, 0.0) for y in (3.2, 4.8) for x in (4.0, 5.0, 6.0, 7.0, 8.0, 9.0)
@@ -218,6 +225,10 @@ def validate(scenario: Scenario) -> Scenario:
     for name, value in positive:
         if value <= 0:
             raise ScenarioError(f"{name}: must be positive, got {value}")
+    ticks_per_scan = 1 / (scenario.laser.rate_hz * scenario.clock.dt) if scenario.laser.rate_hz > 0 else 0
+    if ticks_per_scan < 1 or abs(ticks_per_scan - round(ticks_per_scan)) > 1e-6:
+        raise ScenarioError(f"laser.rate_hz: must divide the control rate {1 / scenario.clock.dt:g} Hz, "
+                            f"got {scenario.laser.rate_hz:g}")
     if not 0 <= scenario.learning.epsilon <= 1:
         raise ScenarioError("learning.epsilon: must be in [0, 1]")
     return scenario
