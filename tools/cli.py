@@ -200,17 +200,22 @@ def parse_values(assignments: list[str], circuits: int) -> tuple[float, ...]:
     return tuple(values[c] for c in range(1, circuits + 1))
 
 
-def cmd_world(args) -> int:
-    from world import node
+def load_scenario(args):
+    """The scenario named on the command line, with --values applied; a bad one is a usage error."""
     from world.protocol.scenario import ScenarioError, load, validate
-    from tools.session import tcp_port_in_use
 
     try:
         scenario = load(args.scenario)
-        if args.values is not None:
-            scenario = validate(scenario.with_values(args.values))
+        return scenario if args.values is None else validate(scenario.with_values(args.values))
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
+
+
+def cmd_world(args) -> int:
+    from world import node
+    from tools.session import tcp_port_in_use
+
+    scenario = load_scenario(args)
     listen = tuple(args.listen or ["tcp/127.0.0.1:7447"])
     for ep in listen:
         if tcp_port_in_use(ep):

@@ -308,15 +308,10 @@ def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float,
 
     from robot_agent.node import AgentOptions
     from tools.inproc import run_inproc
+    from tools.cli import load_scenario
     from tools.recorder import RecordingWriter
-    from world.protocol.scenario import ScenarioError, load, validate
 
-    try:
-        scenario = load(args.scenario)
-        if args.values is not None:
-            scenario = validate(scenario.with_values(args.values))
-    except ScenarioError as exc:
-        raise UsageError(str(exc)) from None
+    scenario = load_scenario(args)
     options = [AgentOptions(robot_id=r, controller=args.controller, circuit=c, seed=args.seed,
                             qtable=None if args.qtables is None else args.qtables / f"{r}.json",
                             save_qtable=args.save_qtables / f"{r}.json")

@@ -115,15 +115,21 @@ class Clock:
 @dataclass(frozen=True)
 class Scenario:
     name: str = "paper"
-    # Each circuit runs along a 1.6 m corridor, open at both ends so robots can cross between circuits:
-    # robots on one circuit must get past each other there, so interference grows with their number.
-    arena: Arena = field(default_factory=lambda: Arena(walls=((1.5, 6.4, 10.5, 6.4), (1.5, 1.6, 10.5, 1.6))))
+    # Each circuit runs along a 1.8 m corridor on either side of a solid block; the corridors meet at both
+    # ends, so robots can cross between circuits but every way runs through a corridor. Robots on one
+    # circuit must get past each other there, so interference grows with their number.
+    arena: Arena = field(default_factory=lambda: Arena(walls=(
+        (1.5, 6.2, 10.5, 6.2), (10.5, 6.2, 10.5, 1.8), (10.5, 1.8, 1.5, 1.8), (1.5, 1.8, 1.5, 6.2))))
     beacons: tuple[Beacon, ...] = (
-        Beacon(0, 1, SOURCE, 0.0, 7.2), Beacon(1, 1, SINK, 12.0, 7.2),
-        Beacon(2, 2, SOURCE, 0.0, 0.8), Beacon(3, 2, SINK, 12.0, 0.8),
+        Beacon(0, 1, SOURCE, 0.0, 7.1), Beacon(1, 1, SINK, 12.0, 7.1),
+        Beacon(2, 2, SOURCE, 0.0, 0.9), Beacon(3, 2, SINK, 12.0, 0.9),
     )
-    start_poses: tuple[Pose, ...] = tuple(
-        Pose(x, y, 0.0) for y in (3.2, 4.8) for x in (4.0, 5.0, 6.0, 7.0, 8.0, 9.0)
+    # The first six at the ends, between the circuits, so no robot starts nearer to one circuit.
+    start_poses: tuple[Pose, ...] = (
+        Pose(0.75, 2.6, math.pi / 2), Pose(11.25, 2.6, math.pi / 2), Pose(0.75, 4.0, math.pi / 2),
+        Pose(11.25, 4.0, math.pi / 2), Pose(0.75, 5.4, math.pi / 2), Pose(11.25, 5.4, math.pi / 2),
+        Pose(4.0, 7.1, 0.0), Pose(4.0, 0.9, 0.0), Pose(6.0, 7.1, 0.0), Pose(6.0, 0.9, 0.0),
+        Pose(8.0, 7.1, 0.0), Pose(8.0, 0.9, 0.0),
     )
     robot: RobotBody = field(default_factory=RobotBody)
     laser: Laser = field(default_factory=Laser)
