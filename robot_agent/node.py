@@ -77,7 +77,7 @@ def run(options: AgentOptions, stop: threading.Event) -> int:
         session.declare_subscriber(keys.obs(options.robot_id),
                                    lambda sample: inbox.put(sample.payload.to_bytes()))
         session.liveliness().declare_subscriber(
-            keys.alive_world, lambda sample: inbox.put(None) if sample.kind.name == "DELETE" else None)
+            keys.alive_world, lambda sample: inbox.put(None) if sample.kind == zenoh.SampleKind.DELETE else None)
         block = zenoh.CongestionControl.BLOCK
         cmd_pub = session.declare_publisher(keys.cmd(options.robot_id), congestion_control=block)
         status_pub = session.declare_publisher(keys.status(options.robot_id), congestion_control=block)

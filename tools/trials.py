@@ -4,8 +4,10 @@ A trial is described completely by a frozen `TrialSpec`; `run_trial(spec)` runs 
 in-process transport, or as real processes over Zenoh through `vchain run`) and writes into the spec's directory:
 
 - `result.json`   the summaries (stable period, convergence period, whole trial in bins, extra windows), final
-                  Q-tables, each robot's dedicated circuit, avoidances and arrivals per robot, occupancy counts
-                  for completion-frequency estimates. Fully determined by the spec (no wall-clock data).
+                  Q-tables, each robot's dedicated circuit, avoidances and arrivals per robot (over the whole
+                  trial, and over the traversals completed in the stable period: `avoidances_stable`,
+                  `arrivals_stable`), occupancy counts for completion-frequency estimates. Fully determined by
+                  the spec (no wall-clock data).
 - `timing.json`   wall-clock seconds of the trial.
 - `qtables/`      each learning robot's final Q-table (`<id>.json`, the project's Q-table format).
 - `events.msgpack.gz`  the world's event payloads in publish order, for re-analysis.
@@ -134,11 +136,11 @@ def run_trial(spec: TrialSpec) -> dict:
     started = time.monotonic()
     scenario = _scenario(spec)
     if spec.transport == "inproc":
-        payloads, avoidances = _run_inproc(spec, scenario)
+        payloads, avoidances, tallies = _run_inproc(spec, scenario)
     else:
-        payloads, avoidances = _run_zenoh(spec)
+        payloads, avoidances, tallies = _run_zenoh(spec)
     events = [wire.decode(p) for p in payloads]
-    result = build_result(spec, scenario, events, avoidances)
+    result = build_result(spec, scenario, events, avoidances, tallies)
     with open(out / EVENTS_FILE, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
         f.write(msgpack.packb(payloads, use_bin_type=True))
     _write_json(out / TIMING_FILE, {"wall_seconds": time.monotonic() - started, "transport": spec.transport})
@@ -166,22 +168,29 @@ def _agent_options(spec: TrialSpec) -> list:
             for r, c in zip(spec.robot_ids, circuits)]
 
 
-def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int]]:
+Tallies = dict[str, list[tuple[int, int]]]   # robot -> (stamp_ns, avoidances so far) at each of its decisions
+
+
+def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int], Tallies]:
     from tools.inproc import run_inproc
 
     prefix = f"{wire.DEFAULT_NAMESPACE}/world/event/"
     payloads: list[bytes] = []
+    tallies: Tallies = {}
 
     def sink(key: str, payload: bytes) -> None:
         if key.startswith(prefix):
             payloads.append(bytes(payload))
+        elif key.endswith("/status"):
+            status = wire.decode(payload, wire.AgentStatus)
+            tallies.setdefault(status.robot_id, []).append((status.stamp_ns, status.avoidances))
 
     result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, sink=sink)
     avoidances = {rid: int(agent.tally.avoidances) for rid, agent in result.agents.items()}
-    return payloads, avoidances
+    return payloads, avoidances, tallies
 
 
-def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int]]:
+def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int], Tallies]:
     """The same trial as real processes: `vchain run --transport zenoh ... --record`, then read its recording."""
     from tools.recorder import read_recording
 
@@ -228,6 +237,7 @@ def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int]]:
         raise RuntimeError(f"vchain run did not report a run directory with a recording (log: {log_path})")
     payloads: list[bytes] = []
     avoidances: dict[str, int] = {}
+    tallies: Tallies = {}
     for topic, _, payload in read_recording(run_dir / "run.mcap"):
         if "/world/event/" in topic:
             payloads.append(bytes(payload))
@@ -237,12 +247,14 @@ def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int]]:
             except wire.ProtocolError:
                 continue
             avoidances[status_msg.robot_id] = status_msg.avoidances
+            tallies.setdefault(status_msg.robot_id, []).append((status_msg.stamp_ns, status_msg.avoidances))
     (run_dir / "run.mcap").unlink()   # sensor data of hours is gigabytes; the events are kept in EVENTS_FILE
-    return payloads, avoidances
+    return payloads, avoidances, tallies
 
 
 # ---------------------------------------------------------------- the record
-def build_result(spec: TrialSpec, scenario, events: list, avoidances: dict[str, int]) -> dict:
+def build_result(spec: TrialSpec, scenario, events: list, avoidances: dict[str, int],
+                 tallies: Tallies | None = None) -> dict:
     from robot_agent.agent import actions_of
     from robot_agent.policies import load_qtable
     from tools.allocation import occupancy
@@ -256,12 +268,16 @@ def build_result(spec: TrialSpec, scenario, events: list, avoidances: dict[str, 
     whole = summarize(events, bin_s=spec.bin_s)
     windows = {name: summarize(events, start_s=a, end_s=b, bin_s=spec.bin_s).to_json()
                for name, a, b in spec.windows}
+    stable_ns = int(spec.stable_start * 1_000_000_000)
     arrivals = {r: {"pickups": 0, "deliveries": 0} for r in spec.robot_ids}
+    arrivals_stable = {r: {"pickups": 0, "deliveries": 0} for r in spec.robot_ids}
     last_circuit: dict[str, int] = {}
     for e in events:
         if isinstance(e, wire.ArrivalEvent):
-            arrivals.setdefault(e.robot_id, {"pickups": 0, "deliveries": 0})
-            arrivals[e.robot_id]["deliveries" if e.delivery else "pickups"] += 1
+            kind = "deliveries" if e.delivery else "pickups"
+            arrivals.setdefault(e.robot_id, {"pickups": 0, "deliveries": 0})[kind] += 1
+            if e.stamp_ns >= stable_ns:
+                arrivals_stable.setdefault(e.robot_id, {"pickups": 0, "deliveries": 0})[kind] += 1
             last_circuit[e.robot_id] = e.circuit
     qtables, dedicated = {}, {}
     for i, rid in enumerate(spec.robot_ids):
@@ -293,8 +309,25 @@ def build_result(spec: TrialSpec, scenario, events: list, avoidances: dict[str, 
         "dedicated": dedicated,
         "avoidances": {r: int(avoidances.get(r, 0)) for r in spec.robot_ids},
         "arrivals": arrivals,
+        "avoidances_stable": None if tallies is None else
+        {r: avoidances_between_decisions(tallies.get(r, []), stable_ns) for r in spec.robot_ids},
+        "arrivals_stable": arrivals_stable,
         "occupancy_stable": occupancy(events, start_s=spec.stable_start),
     }
+
+
+def avoidances_between_decisions(tally: list[tuple[int, int]], start_ns: int) -> int:
+    """Avoidances during the traversals that ended at or after start_ns, up to the robot's last decision.
+
+    `tally` is the robot's (stamp_ns, avoidances so far) at each decision (its status messages, one per arrival and
+    one at the start). A traversal runs from one decision to the next, so the traversals ending at or after
+    start_ns begin at the last decision before it; the count there is subtracted from the count at the last
+    decision. The avoidances of the unfinished last traversal are left out, as its arrival is.
+    """
+    if not tally:
+        return 0
+    before = [count for stamp, count in tally if stamp < start_ns]
+    return int(tally[-1][1] - (before[-1] if before else 0))
 
 
 def greedy_circuit(q: np.ndarray | None, actions) -> int | None:

@@ -36,23 +36,35 @@ class WorldOptions:
 
 
 class Inbox:
-    """Everything Zenoh hands the world, in arrival order; callbacks only enqueue."""
+    """Everything Zenoh hands the world, as (loop method, arguments) in arrival order.
 
-    def __init__(self, keys: wire.Keys, circuits: int):
+    Callbacks run on Zenoh's threads, so they only enqueue; the world's own thread applies them.
+    """
+
+    def __init__(self, loop: LockstepLoop, keys: wire.Keys, circuits: int):
+        self.loop = loop
         self.keys = keys
         self.circuits = circuits
         self.events: queue.SimpleQueue = queue.SimpleQueue()
 
     def on_command(self, sample) -> None:
-        self.events.put(("cmd", self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes()))
+        self.events.put((self.loop.on_command, (self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes())))
 
     def on_robot_liveliness(self, sample) -> None:
         robot_id = self.keys.robot_of(str(sample.key_expr))
         if robot_id is not None:
-            self.events.put(("join" if sample.kind == zenoh.SampleKind.PUT else "leave", robot_id, b""))
+            handler = self.loop.on_join if sample.kind == zenoh.SampleKind.PUT else self._leave
+            self.events.put((handler, (robot_id,)))
+
+    def _leave(self, robot_id: str):
+        log.info("robot %s left at tick %d", robot_id, self.loop.world.tick)
+        return self.loop.on_leave(robot_id)
 
     def on_recorder_liveliness(self, sample) -> None:
-        self.events.put(("recorder", sample.kind == zenoh.SampleKind.PUT, b""))
+        self.events.put((self._recorder, (sample.kind == zenoh.SampleKind.PUT,)))
+
+    def _recorder(self, present: bool) -> None:
+        self.loop.recorder_present = present
 
     def on_set_values(self, query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else b""
@@ -61,10 +73,10 @@ class Inbox:
             if len(request.values) != self.circuits:
                 raise wire.ProtocolError(f"need {self.circuits} circuit values, got {len(request.values)}")
         except wire.ProtocolError as exc:
-            self.events.put(("bad_values", str(exc), b""))
+            self.events.put((self.loop.rejects.count, ("bad_values", str(exc))))
             reply = wire.ValuesReply(False, (), str(exc))
         else:
-            self.events.put(("values", request.values, b""))
+            self.events.put((self.loop.on_set_values, (request.values,)))
             reply = wire.ValuesReply(True, request.values, "")
         query.reply(self.keys.set_values, wire.encode(reply))
 
@@ -91,7 +103,7 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
     end_tick = max(1, round(options.sim_seconds / options.scenario.clock.dt))
     loop = LockstepLoop(world, keys, end_tick, options.robots, lockstep=options.clock == LOCKSTEP)
     loop.need_recorder = options.wait_recorder
-    inbox = Inbox(keys, options.scenario.circuits)
+    inbox = Inbox(loop, keys, options.scenario.circuits)
     config = session_config("router", listen=list(options.listen), connect=list(options.connect))
     with open_session(config) as session:
         session.declare_subscriber(keys.all_cmds, inbox.on_command)
@@ -122,7 +134,7 @@ def _serve(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, options: Wo
     while not stop.is_set() and loop.phase != FINISHED:
         now = time.monotonic()
         timeout = 0.1 if options.clock == LOCKSTEP or loop.phase != RUNNING else max(0.0, next_tick - now)
-        _drain(loop, inbox, publishers, timeout)
+        _drain(inbox, publishers, timeout)
         if loop.can_start():
             publishers.send(loop.start())
             next_tick = time.monotonic() + tick_period
@@ -130,7 +142,7 @@ def _serve(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, options: Wo
             if options.clock == LOCKSTEP:
                 while loop.ready():
                     publishers.send(loop.advance())
-                    _drain(loop, inbox, publishers, 0.0)
+                    _drain(inbox, publishers, 0.0)
             elif time.monotonic() >= next_tick:
                 publishers.send(loop.advance())
                 next_tick += tick_period
@@ -139,29 +151,18 @@ def _serve(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, options: Wo
             next_progress = time.monotonic() + _PROGRESS_EVERY
 
 
-def _drain(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, timeout: float) -> None:
-    """Handle every queued event, waiting up to timeout for the first."""
+def _drain(inbox: Inbox, publishers: Publishers, timeout: float) -> None:
+    """Apply every queued event, waiting up to timeout for the first; publish what they produce."""
     events = inbox.events
     try:
-        event = events.get(timeout=timeout) if timeout > 0 else events.get_nowait()
+        handler, args = events.get(timeout=timeout) if timeout > 0 else events.get_nowait()
     except queue.Empty:
         return
     while True:
-        kind, subject, payload = event
-        if kind == "cmd":
-            loop.on_command(subject, payload)
-        elif kind == "join":
-            loop.on_join(subject)
-        elif kind == "leave":
-            publishers.send(loop.on_leave(subject))
-            log.info("robot %s removed at tick %d", subject, loop.world.tick)
-        elif kind == "recorder":
-            loop.recorder_present = subject
-        elif kind == "values":
-            loop.on_set_values(subject)
-        elif kind == "bad_values":
-            loop.rejects.count("bad_values", subject)
+        outbox = handler(*args)
+        if outbox:
+            publishers.send(outbox)
         try:
-            event = events.get_nowait()
+            handler, args = events.get_nowait()
         except queue.Empty:
             return
