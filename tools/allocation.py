@@ -4,10 +4,15 @@ c(n, m) is the delivery frequency on circuit n (deliveries per simulated minute)
 measure "serve" as the paper's state does: a robot serves the circuit of its last target. For static robots that
 is exact; for random robots (which may pick up on one circuit and deliver on the other) it is an approximation.
 
-Calibration file format (JSON), e.g. written by `vchain experiment calibrate`:
+Calibration file format (JSON), e.g. written by `vchain experiment calibrate` or `vchain calibrate --out`:
 
     {"completion_per_min": {"1": {"0": 0.0, "1": 1.6, "2": 3.0, ...}, "2": {...}},
      "source": "free text"}
+
+Only "completion_per_min" is required (and read by load_calibration). `vchain calibrate` adds, keyed the same way
+(circuit -> robots -> value): "interference_per_traversal" i(n, m), "slot_value" s(n, m) = r_n - p i(n, m) and
+"marginal_slot_value" (c(n, m) - c(n, m - 1)) r_n; and "values", "punishment", "interference_basis", "verdicts",
+"settings" (see tools/calibrate.py).
 """
 from __future__ import annotations
 

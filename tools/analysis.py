@@ -141,9 +141,14 @@ EVENT_TYPES = (wire.ArrivalEvent, wire.JoinEvent, wire.RemovalEvent, wire.Values
 
 
 def read_events(path) -> list:
-    """The world's events in a recording, decoded, in recorded order."""
-    from tools.recorder import read_recording
+    """The world's events in a recording, decoded, in recorded order.
 
+    Raises RecordingError for what is not a vchain recording (missing, empty, not MCAP, another program's);
+    a truncated one yields its events up to the break, with a TruncatedRecordingWarning.
+    """
+    from tools.recorder import check_vchain_recording, read_recording
+
+    check_vchain_recording(path)
     events = []
     for topic, _, payload in read_recording(path):
         if "/world/event/" not in topic:

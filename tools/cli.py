@@ -165,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--start", type=float, default=0.0, help="analyse from this simulated second")
     analyze.add_argument("--end", type=float, default=None, help="analyse up to this simulated second")
 
+    from tools import info as recording_tools
+    recording_tools.add_commands(commands)   # info, recover, play, render: recordings
+
     values = commands.add_parser("set-values", help="change the task values of a running world",
                                  description="e.g. vchain set-values circuit1=14 circuit2=17")
     values.add_argument("assignments", nargs="+", metavar="circuitN=VALUE")
@@ -182,6 +185,17 @@ def build_parser() -> argparse.ArgumentParser:
                                      "write per-trial JSON, CSVs, figures and report.md (the paper's numbers next "
                                      "to ours, with a t-test per claim) into --out.")
     experiments.add_arguments(experiment)
+
+    from tools import calibrate
+    calibration = commands.add_parser(
+        "calibrate", help="measure c(n, m), interference i(n, m) and slot values; check Eqs. 3 and 4",
+        description="Run the static allocations m:6-m of six robots (m = 1..5), --repeats times each, in parallel "
+        "in-process, and measure per circuit n and robot count m after the warm-up: deliveries per minute c(n, m), "
+        "avoidances per traversal i(n, m), the slot value s(n, m) = r_n - p i(n, m) (Eq. 2) and the marginal slot "
+        "value (c(n, m) - c(n, m-1)) r_n (Eq. 1). Prints the table and PASS/FAIL for Eq. 3, Eq. 4 and i(n, 3), "
+        "i(n, 4) within 25% of the paper's 4 and 6; --out writes the calibration file that `vchain experiment "
+        "... --calibration FILE` reads.")
+    calibrate.add_arguments(calibration)
     return parser
 
 
@@ -256,8 +270,10 @@ def cmd_analyze(args) -> int:
     from tools.recorder import RecordingError
     from tools.analysis import format_table, read_events, summarize
 
+    from tools.info import truncation_reported
     try:
-        events = read_events(args.recording)
+        with truncation_reported("vchain analyze"):   # a cut file: one warning line, then its summary
+            events = read_events(args.recording)
     except RecordingError as exc:
         raise UsageError(str(exc)) from None
     summary = summarize(events, start_s=args.start, end_s=args.end)
@@ -310,10 +326,13 @@ def main(argv: list[str] | None = None) -> int:
 
     from tools import bench
     from tools import experiments
+    from tools import calibrate
 
     handlers = {"bench": bench.main, "run": spawn.cmd_run, "world": cmd_world, "agent": cmd_agent, "agents": spawn.cmd_agents,
                 "analyze": cmd_analyze, "set-values": cmd_set_values,
-                "experiment": experiments.cmd_experiment}
+                "experiment": experiments.cmd_experiment, "calibrate": calibrate.cmd_calibrate}
+    from tools import info as recording_tools
+    handlers.update(recording_tools.handlers())
     try:
         return handlers[args.command](args)
     except (UsageError, SessionError) as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import signal
 import sys
@@ -17,7 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
-from mcap.records import Channel, Chunk, Footer, Header, Message
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
@@ -37,6 +38,7 @@ FLUSH_INTERVAL_SECONDS = 1.0   # ... or this much wall time, whichever comes fir
 CHUNK_SIZE_BYTES = 256 * 1024  # an upper bound only: flushes close chunks long before this
 STOP_QUIET_SECONDS = 0.25      # on stop, keep receiving until the subscriber was silent this long ...
 STOP_LINGER_LIMIT_SECONDS = 2.0  # ... but never longer than this, so a flood cannot prevent exit
+CONFIG_WAIT_SECONDS = 2.0      # how long the recorder asks for the world's config before recording without it
 
 
 class RecordingError(Exception):
@@ -210,9 +212,11 @@ def _write_pending(inbox: queue.Queue, writer: RecordingWriter, wait: float) -> 
         return written
 
 
-def _write_until_stopped(inbox: queue.Queue, writer: RecordingWriter, stop: threading.Event) -> None:
+def _write_until_stopped(inbox: queue.Queue, writer: RecordingWriter, stop: threading.Event,
+                         on_idle: Callable[[], None] = lambda: None) -> None:
     while not stop.is_set():
         _write_pending(inbox, writer, wait=0.1)
+        on_idle()
         writer.maybe_flush()  # also when idle, so the last messages are durable within a second
 
 
@@ -224,24 +228,82 @@ def _write_until_quiet(inbox: queue.Queue, writer: RecordingWriter) -> None:
         pass
 
 
+def world_config_payload(scenario) -> bytes:
+    """The world's answer to a config query, byte for byte (what a recording holds on `<ns>/world/config`)."""
+    return protocol.encode(protocol.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values))
+
+
+def query_world_config(session, keys: Keys, wait_seconds: float) -> bytes | None:
+    """The world's WorldConfig payload from its config queryable, asking until `wait_seconds` have passed."""
+    deadline = time.monotonic() + wait_seconds
+    while True:
+        # A get before the queryable exists returns no reply at once, so asking again is cheap.
+        for reply in session.get(keys.config, timeout=max(0.5, min(2.0, wait_seconds))):
+            if reply.ok is None:
+                continue
+            payload = reply.ok.payload.to_bytes()
+            try:
+                protocol.decode(payload, protocol.WorldConfig)
+            except ProtocolError:
+                continue
+            return payload
+        if time.monotonic() >= deadline:
+            return None
+        time.sleep(0.05)
+
+
+class _ConfigCapture:
+    """The world's config, written once to `<ns>/world/config`: at the start, or when a world appears later."""
+
+    def __init__(self, session, keys: Keys, writer: RecordingWriter):
+        self.session, self.keys, self.writer = session, keys, writer
+        self.done = False
+        self.world_seen = threading.Event()
+
+    def on_world_liveliness(self, sample) -> None:
+        import zenoh
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.world_seen.set()   # Zenoh's thread: only flag it; the writer loop does the query
+
+    def capture(self, wait_seconds: float) -> None:
+        if self.done:
+            return
+        payload = query_world_config(self.session, self.keys, wait_seconds)
+        if payload is not None:
+            self.writer.write(self.keys.config, payload)
+            self.done = True
+
+    def poll(self) -> None:
+        if not self.done and self.world_seen.is_set():
+            self.world_seen.clear()
+            self.capture(CONFIG_WAIT_SECONDS)
+
+
 def record(output: Path, namespace: str, connect: list[str], stop: threading.Event,
            wait_seconds: float = 30.0, on_ready: Callable[[], None] | None = None) -> dict[str, int]:
     """Record `<namespace>/**` into `output` until `stop` is set; returns messages per key.
 
-    Raises SessionError when no router answers within `wait_seconds`, OSError when `output` cannot be written.
+    The world's config (its answer on `<ns>/world/config`, which is a queryable, not a publication) is
+    recorded first on that key, so a recording describes its arena; without a world it is recorded when one
+    appears. Raises SessionError when no router answers within `wait_seconds`, OSError when `output` cannot
+    be written.
     """
     keys = Keys(namespace)
     inbox: queue.Queue = queue.Queue()
     with open_session(session_config("client", connect=connect), wait_seconds) as session:
         with RecordingWriter(output, metadata={"namespace": namespace}) as writer:
             subscriber = session.declare_subscriber(keys.everything, _enqueue_into(inbox))
+            config = _ConfigCapture(session, keys, writer)
+            config.capture(CONFIG_WAIT_SECONDS)   # before the world starts: it waits for our token
+            world_watch = session.liveliness().declare_subscriber(keys.alive_world, config.on_world_liveliness)
             # Only now announce ourselves: the world waits for this token before stepping.
             token = session.liveliness().declare_token(keys.alive_recorder)
             try:
                 if on_ready is not None:
                     on_ready()
-                _write_until_stopped(inbox, writer, stop)
+                _write_until_stopped(inbox, writer, stop, config.poll)
             finally:
+                world_watch.undeclare()
                 token.undeclare()
                 _write_until_quiet(inbox, writer)
                 subscriber.undeclare()
@@ -269,6 +331,78 @@ def read_recording(path: Path | str) -> Iterator[tuple[str, int, bytes]]:
         yielded = yield from _messages(records, path)
         if yielded is not None and stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             _warn_truncated(path, yielded, "no closing magic")
+
+
+class RecordScan:
+    """Every record of a recording in file order, chunks unpacked (and CRC-checked) whole; tolerant of a cut.
+
+    Iterate once. Afterwards `complete` tells whether the footer and closing magic were reached, `good_bytes`
+    is where the last complete record ends (everything after it is lost), `reason` names what broke.
+    Raises RecordingError (on iteration) for a missing, empty or non-MCAP file.
+    """
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        self.complete = False
+        self.good_bytes = 0
+        self.reason: str | None = None
+        self.size = 0
+
+    def __iter__(self) -> Iterator[Any]:
+        try:
+            stream = open(self.path, "rb")
+        except OSError as exc:
+            raise RecordingError(f"cannot open recording {self.path}: {exc.strerror}") from None
+        with stream:
+            self.size = os.fstat(stream.fileno()).st_size
+            _check_start(stream, self.path)
+            stream.seek(len(MCAP_MAGIC))
+            self.good_bytes = len(MCAP_MAGIC)
+            records = StreamReader(stream, skip_magic=True, emit_chunks=True).records
+            while True:
+                try:
+                    record = next(records)
+                    contents = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+                except StopIteration:
+                    self.reason = "no footer"
+                    return
+                except Exception as exc:   # a partial record: see _messages for the variety of errors
+                    self.reason = type(exc).__name__
+                    return
+                self.good_bytes = stream.tell()
+                yield from contents
+                if isinstance(record, Footer):
+                    if stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC:
+                        self.complete, self.good_bytes = True, self.size
+                    else:
+                        self.reason = "no closing magic"
+                    return
+
+
+def is_vchain_recording(library: str, metadata_names) -> bool:
+    """Whether a file was written by this project: our writer's library string or our metadata record."""
+    return library.startswith("vchain") or "vchain" in set(metadata_names)
+
+
+def check_vchain_recording(path: Path | str) -> dict[str, str]:
+    """The 'vchain' metadata of a recording, reading only its first records; RecordingError when it is not one.
+
+    Refuses missing, empty and non-MCAP files, and MCAP files written by another program.
+    """
+    path = Path(path)
+    library, metadata = "", {}
+    for record in RecordScan(path):
+        if isinstance(record, Header):
+            library = record.library
+        elif isinstance(record, Metadata) and record.name == "vchain":
+            metadata = dict(record.metadata)
+            break
+        elif isinstance(record, (Message, Footer)):
+            break
+    if not is_vchain_recording(library, ["vchain"] if metadata else []):
+        raise RecordingError(f"{path} is an MCAP file but not a vchain recording "
+                             f"(written by {library or 'an unnamed program'})")
+    return metadata
 
 
 def _check_start(stream, path: Path) -> None:
@@ -327,7 +461,8 @@ def _parser() -> argparse.ArgumentParser:
                     "per key with a JSON Schema per message type; log time = 2024-01-01T00:00Z + simulated "
                     "time. The world waits for this recorder before it starts. Stop with Ctrl-C (SIGINT) "
                     "or SIGTERM; the file is flushed every second, so even a killed recorder leaves a "
-                    "readable file.")
+                    "readable file (`vchain recover` makes it indexed again). The world's config (its "
+                    "answer on <namespace>/world/config) is recorded first, so a recording describes its arena.")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="FILE.mcap",
                         help="the MCAP file to write (overwritten if it exists)")
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,

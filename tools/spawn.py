@@ -319,6 +319,9 @@ def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float,
     monitor = Monitor(wire.Keys(args.namespace))
     recording = run_dir / "run.mcap" if args.record else None
     writer = RecordingWriter(recording, metadata={"namespace": args.namespace}) if recording else None
+    if writer is not None:   # first, as the recorder writes the world's config reply over Zenoh
+        from tools.recorder import world_config_payload
+        writer.write(wire.Keys(args.namespace).config, world_config_payload(scenario))
     events_prefix = f"{args.namespace}/world/event/"
 
     def sink(key: str, payload: bytes) -> None:

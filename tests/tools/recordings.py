@@ -1,0 +1,59 @@
+"""Real recordings for the tests of the recording tools: short in-process runs written by the RecordingWriter."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from tools.inproc import default_agents, run_inproc
+from tools.recorder import RecordingWriter, world_config_payload
+from world import protocol as wire
+from world.protocol.scenario import Scenario
+
+PYTHON = sys.executable
+
+
+def make_recording(path: Path, robots: int = 2, sim_seconds: float = 60.0, seed: int = 1,
+                   namespace: str = wire.DEFAULT_NAMESPACE, on_tick=None, config: bool = True,
+                   **writer_options) -> RecordingWriter:
+    """A real run of `robots` Q-learning robots, recorded as `vchain run --transport inproc` records it."""
+    scenario = Scenario()
+    with RecordingWriter(path, metadata={"namespace": namespace}, **writer_options) as writer:
+        if config:   # as the recorder does since it records the world's config
+            writer.write(wire.Keys(namespace).config, world_config_payload(scenario))
+        run_inproc(scenario, default_agents(robots, seed=seed), seed, sim_seconds, namespace, sink=writer.write,
+                   on_tick=on_tick)
+    return writer
+
+
+def vchain(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, "-m", "tools", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, stdin=subprocess.DEVNULL, **kwargs)
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2, result.stderr
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def cut_mid_chunk(source: Path, target: Path, fraction: float = 0.6) -> int:
+    """Copy `source` cut inside a chunk record (not at a record boundary); returns the size kept."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    data = source.read_bytes()
+    chunks = []   # (start, end) of every chunk record
+    with open(source, "rb") as stream:
+        stream.seek(8)
+        for record in StreamReader(stream, skip_magic=True, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                end = stream.tell()
+                length = 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(record.compression.encode()) + 8 + len(record.data)
+                chunks.append((end - length, end))
+    start, end = next(c for c in chunks if c[1] >= len(data) * fraction)
+    size = start + (end - start) // 2
+    target.write_bytes(data[:size])
+    return size

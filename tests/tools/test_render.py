@@ -1,0 +1,92 @@
+"""`vchain render` on real recordings: a PNG of sensible size with the arena, the trajectories and the time per
+state; a GIF with a frame per 10 simulated seconds; and one-line refusals."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from tools.render import CIRCUIT_COLOURS, load
+
+from .recordings import assert_one_line_error, cut_mid_chunk, make_recording, vchain
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("render") / "run.mcap"
+    make_recording(path, robots=3, sim_seconds=90.0, seed=4)
+    return path
+
+
+def colour_share(image: Image.Image, name: str) -> float:
+    """The share of pixels within a small distance of a named matplotlib colour."""
+    from matplotlib.colors import to_rgb
+
+    pixels = np.asarray(image.convert("RGB"), dtype=float)
+    target = np.array(to_rgb(name)) * 255
+    return float((np.abs(pixels - target).sum(axis=2) < 40).mean())
+
+
+def test_render_writes_a_png_of_the_arena_trajectories_and_states(run, tmp_path):
+    output = tmp_path / "run.png"
+    result = vchain("render", run, "-o", output)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""   # the recording holds its world config: no note about a default arena
+    assert output.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(output) as image:
+        assert image.format == "PNG"
+        width, height = image.size
+        assert 1600 <= width <= 3000 and 700 <= height <= 1400 and 1.6 <= width / height <= 2.8
+        assert colour_share(image, CIRCUIT_COLOURS[0]) > 0.001   # circuit 1: beacons, arrows, trajectories
+        assert colour_share(image, CIRCUIT_COLOURS[1]) > 0.001
+        assert colour_share(image, "white") > 0.3                # not a blot
+    assert output.stat().st_size > 50_000
+
+
+def test_the_data_behind_the_picture(run):
+    data = load(run)
+    assert data.scenario_recorded and data.scenario.arena.width == 12.0 and len(data.scenario.arena.walls) == 4
+    assert sorted(data.tracks) == ["r0", "r1", "r2"]
+    for track in data.tracks.values():
+        assert len(track.t) == 181 and track.t[0] == 0.0 and track.t[-1] == 90.0   # 2 Hz ground truth
+        assert all(0 <= x <= 12 for x in track.x) and all(0 <= y <= 8 for y in track.y)
+        assert set(track.circuit) <= {0, 1, 2} and track.circuit[0] == 0
+
+
+def test_render_animate_writes_a_gif_with_a_frame_per_10_simulated_seconds(run, tmp_path):
+    output = tmp_path / "run.gif"
+    result = vchain("render", run, "--animate", "-o", output, "--frames-per-minute", "6")
+    assert result.returncode == 0, result.stderr
+    assert "10 frames" in result.stdout
+    with Image.open(output) as image:
+        assert image.format == "GIF" and image.n_frames == 10
+        assert image.size[0] >= 800
+
+
+def test_render_of_a_cut_recording_warns_and_draws_what_is_readable(run, tmp_path):
+    cut = tmp_path / "cut.mcap"
+    cut_mid_chunk(run, cut, 0.5)
+    result = vchain("render", cut, "-o", tmp_path / "cut.png")
+    assert result.returncode == 0, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vchain render: warning:") and "truncated" in lines[0]
+    assert (tmp_path / "cut.png").stat().st_size > 50_000
+
+
+def test_a_recording_without_world_config_is_drawn_in_the_default_arena_with_a_note(tmp_path):
+    path = tmp_path / "old.mcap"
+    make_recording(path, robots=2, sim_seconds=20.0, config=False)
+    assert not load(path).scenario_recorded
+    result = vchain("render", path, "-o", tmp_path / "old.png")
+    assert result.returncode == 0 and "default arena" in result.stderr
+
+
+def test_bad_render_requests_exit_2_in_one_line(run, tmp_path):
+    (tmp_path / "text.mcap").write_text("not mcap")
+    assert_one_line_error(vchain("render", tmp_path / "text.mcap"), "not an MCAP file")
+    assert_one_line_error(vchain("render", tmp_path / "none.mcap"), "No such file")
+    assert_one_line_error(vchain("render", run, "--animate", "-o", tmp_path / "x.png"), "GIF")
+    assert_one_line_error(vchain("render", run, "-o", tmp_path / "x.jpg"), ".png")
+    assert_one_line_error(vchain("render", run, "-o", tmp_path / "no" / "x.png"), "no such directory")

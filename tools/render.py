@@ -1,0 +1,463 @@
+"""`vchain render`: a recording as the paper draws its runs: the arena with its circuits and beacons, each
+robot's ground-truth trajectory coloured by the circuit of the last target it reached (Figure 1), and the share
+of time spent in each h:l state (Figure 2); or, with --animate, a GIF of the robots moving.
+
+The arena comes from the world's config the recorder keeps on `<ns>/world/config`; the trajectories from the
+WorldState messages (2 Hz ground truth); the states and colours from the world's events.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from bisect import bisect_right
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tools.analysis import Summary, state_order, summarize
+from tools.info import RecordingInfo, open_recording, truncation_reported
+from tools.recorder import RecordingError, read_recording
+from world import protocol as wire
+from world.protocol.scenario import SOURCE, Scenario, ScenarioError, from_dict
+
+NS_PER_S = 1_000_000_000
+GAP_SECONDS = 1.5            # a longer gap between two poses of a robot is not drawn as a line
+NO_CIRCUIT_COLOUR = "0.55"
+CIRCUIT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+MAX_FRAMES = 900
+
+DESCRIPTION = (
+    "Draw a recording as the paper draws its runs: the arena (outer and inner walls from the world's config "
+    "in the recording) with its beacons and circuits, each robot's ground-truth trajectory coloured by the "
+    "circuit of the last target it reached, and beside it the share of time in each h:l state (h robots "
+    "whose last target was on the high-value circuit). The format follows the output's suffix (png, svg, "
+    "pdf). With --animate, write a GIF of the robots moving instead (needs Pillow), with the time shares "
+    "so far beside them.")
+
+
+@dataclass
+class Track:
+    robot: str
+    t: list[float] = field(default_factory=list)        # simulated seconds
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
+    theta: list[float] = field(default_factory=list)
+    circuit: list[int] = field(default_factory=list)    # of the last target reached; 0: none yet
+
+
+@dataclass
+class RunData:
+    info: RecordingInfo
+    scenario: Scenario
+    scenario_recorded: bool
+    tracks: dict[str, Track]
+    events: list
+    values: tuple[float, ...]
+    seed: int | None = None
+
+    @property
+    def high_circuit(self) -> int:
+        return 1 + max(range(len(self.values)), key=lambda i: self.values[i]) if self.values else 1
+
+
+def load(path: Path) -> RunData:
+    """The arena, the trajectories and the events of a recording (a truncated one: up to its break)."""
+    info = open_recording(path)
+    keys = wire.Keys(info.namespace)
+    event_prefix = keys.ns + "/world/event/"
+    scenario, recorded = None, False
+    tracks: dict[str, Track] = {}
+    events: list = []
+    last_circuit: dict[str, int] = {}
+    for topic, _, payload in read_recording(path):
+        if topic == keys.state:
+            try:
+                state = wire.decode(payload, wire.WorldState)
+            except wire.ProtocolError:
+                continue
+            for robot, pose in zip(state.robot_ids, state.poses):
+                _add_pose(tracks, robot, state.stamp_ns / NS_PER_S, pose, last_circuit.get(robot, 0))
+        elif topic.startswith(event_prefix):
+            try:
+                event = wire.decode(payload)
+            except wire.ProtocolError:
+                continue
+            events.append(event)
+            if isinstance(event, wire.JoinEvent):   # where it starts (the first world state is 0.5 s later)
+                _add_pose(tracks, event.robot_id, event.stamp_ns / NS_PER_S, event.pose, 0)
+            elif isinstance(event, wire.ArrivalEvent):
+                last_circuit[event.robot_id] = event.circuit
+            elif isinstance(event, wire.RemovalEvent):
+                last_circuit.pop(event.robot_id, None)
+        elif topic == keys.config and scenario is None:
+            try:
+                scenario, recorded = from_dict(wire.decode(payload, wire.WorldConfig).scenario), True
+            except (wire.ProtocolError, ScenarioError):
+                pass
+    if scenario is None:
+        scenario = Scenario()
+    values = next((tuple(e.values) for e in events if isinstance(e, wire.ValuesEvent)),
+                  tuple(scenario.referee.circuit_values))
+    seed = next((e.seed for e in events if isinstance(e, wire.RunEvent) and e.phase == "start"), info.seed)
+    return RunData(info, scenario, recorded, tracks, events, values, seed)
+
+
+def _add_pose(tracks: dict[str, Track], robot: str, t: float, pose, circuit: int) -> None:
+    track = tracks.setdefault(robot, Track(robot))
+    if track.t and track.t[-1] == t:   # the world repeats its state at the end: keep the last one
+        for series in (track.t, track.x, track.y, track.theta, track.circuit):
+            series.pop()
+    track.t.append(t)
+    track.x.append(pose[0])
+    track.y.append(pose[1])
+    track.theta.append(pose[2])
+    track.circuit.append(circuit)
+
+
+# ---------------------------------------------------------------- drawing
+def circuit_colour(circuit: int) -> str:
+    return NO_CIRCUIT_COLOUR if circuit <= 0 else CIRCUIT_COLOURS[(circuit - 1) % len(CIRCUIT_COLOURS)]
+
+
+def _closed_loop(walls) -> list[tuple[float, float]] | None:
+    """The corners when the walls chain into one closed polygon (the solid block), else None."""
+    if len(walls) < 3:
+        return None
+    points = [(walls[0][0], walls[0][1])]
+    for (x1, y1, x2, y2), following in zip(walls, list(walls[1:]) + [walls[0]]):
+        if (x2, y2) != (following[0], following[1]):
+            return None
+        points.append((x2, y2))
+    return points[:-1]
+
+
+def draw_arena(ax, run: RunData) -> None:
+    """Walls, the solid block, beacons and the circuits as dashed arrows (the paper's Figure 1)."""
+    from matplotlib.patches import FancyArrowPatch, Polygon, Rectangle
+
+    scenario = run.scenario
+    w, h = scenario.arena.width, scenario.arena.height
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, linewidth=3, edgecolor="0.15", zorder=4))
+    walls = scenario.arena.walls
+    block = _closed_loop(walls)
+    if block is not None:
+        ax.add_patch(Polygon(block, closed=True, facecolor="0.82", edgecolor="0.15", linewidth=2.5, zorder=3))
+    else:
+        for x1, y1, x2, y2 in walls:
+            ax.plot([x1, x2], [y1, y2], color="0.15", linewidth=2.5, solid_capstyle="butt", zorder=3)
+    for circuit in range(1, scenario.circuits + 1):
+        colour = circuit_colour(circuit)
+        sources, sinks = scenario.targets(circuit, SOURCE), scenario.targets(circuit, "sink")
+        for source, sink in zip(sources, sinks):
+            ax.add_patch(FancyArrowPatch((source.x, source.y), (sink.x, sink.y), arrowstyle="<|-|>",
+                                         mutation_scale=16, linestyle=(0, (6, 4)), linewidth=1.4, color=colour,
+                                         alpha=0.55, shrinkA=18, shrinkB=18, zorder=2))
+    for beacon in scenario.beacons:
+        colour = circuit_colour(beacon.circuit)
+        marker = ">" if beacon.role == SOURCE else "s"
+        ax.plot(beacon.x, beacon.y, marker=marker, markersize=11, color=colour, markeredgecolor="black",
+                clip_on=False, zorder=6)
+        inward = 1 if beacon.x < w / 2 else -1
+        away = 1 if beacon.y > h / 2 else -1   # off the circuit's line, towards the outer wall
+        ax.annotate(f"{beacon.role} {beacon.circuit}", (beacon.x, beacon.y), xytext=(10 * inward, 11 * away),
+                    textcoords="offset points", ha="left" if inward > 0 else "right", va="center",
+                    fontsize=9, color=colour, fontweight="bold", zorder=6)
+    ax.set_xlim(-0.3, w + 0.3)
+    ax.set_ylim(-0.3, h + 0.3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def _segments(track: Track, until: float | None = None, since: float | None = None):
+    """Line segments of a track with the circuit at their start, skipping gaps (a robot away or removed)."""
+    segments, circuits = [], []
+    for i in range(1, len(track.t)):
+        if until is not None and track.t[i] > until:
+            break
+        if since is not None and track.t[i - 1] < since:
+            continue
+        if track.t[i] - track.t[i - 1] > GAP_SECONDS:
+            continue
+        segments.append(((track.x[i - 1], track.y[i - 1]), (track.x[i], track.y[i])))
+        circuits.append(track.circuit[i - 1])
+    return segments, circuits
+
+
+def _robot_body(ax, run: RunData, x: float, y: float, theta: float, circuit: int, label: str):
+    from matplotlib.patches import Polygon
+
+    length, width = run.scenario.robot.length, run.scenario.robot.width
+    c, s = math.cos(theta), math.sin(theta)
+    corners = [(-length / 2, -width / 2), (length / 2, -width / 2), (length / 2 + 0.12, 0),
+               (length / 2, width / 2), (-length / 2, width / 2)]   # a nose shows the heading
+    points = [(x + c * px - s * py, y + s * px + c * py) for px, py in corners]
+    body = ax.add_patch(Polygon(points, closed=True, facecolor=circuit_colour(circuit), edgecolor="black",
+                                linewidth=1.0, zorder=7))
+    text = ax.annotate(label, (x, y), xytext=(0, 12), textcoords="offset points", ha="center", fontsize=8,
+                       fontweight="bold", zorder=8,
+                       bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor="none", alpha=0.7))
+    return body, text
+
+
+def _legend_handles(run: RunData, with_start: bool = True):
+    from matplotlib.lines import Line2D
+
+    handles = []
+    for circuit in range(1, run.scenario.circuits + 1):
+        value = run.values[circuit - 1] if circuit - 1 < len(run.values) else float("nan")
+        rank = "high value" if circuit == run.high_circuit else "low value"
+        handles.append(Line2D([], [], color=circuit_colour(circuit), linewidth=2.5,
+                              label=f"last target on circuit {circuit} (r = {value:g}, {rank})"))
+    handles.append(Line2D([], [], color=NO_CIRCUIT_COLOUR, linewidth=2.5, label="no target reached yet"))
+    handles.append(Line2D([], [], linestyle="", marker=">", color="0.4", markeredgecolor="black", label="source"))
+    handles.append(Line2D([], [], linestyle="", marker="s", color="0.4", markeredgecolor="black", label="sink"))
+    if with_start:
+        handles.append(Line2D([], [], linestyle="", marker="o", markerfacecolor="white", color="black",
+                              label="start"))
+        handles.append(Line2D([], [], linestyle="", marker="p", color="0.6", markeredgecolor="black",
+                              label="final pose"))
+    return handles
+
+
+def _state_bars(summary: Summary) -> tuple[list[str], list[float], list[int]]:
+    """States in the order the table prints them (largest group first), their shares, and group sizes."""
+    shares = summary.state_shares()
+    sizes = sorted({sum(map(int, s.split(":"))) for s in shares}, reverse=True) or []
+    labels, heights, groups = [], [], []
+    for size in sizes:
+        for state in state_order(size):
+            labels.append(state)
+            heights.append(shares.get(state, 0.0))
+            groups.append(size)
+    return labels, heights, groups
+
+
+def draw_histogram(ax, run: RunData, summary: Summary, robots_hint: int) -> list:
+    """The share of assigned time per h:l state (the paper's Figure 2); returns the bars."""
+    labels, heights, groups = _state_bars(summary)
+    if not labels:
+        labels, heights, groups = state_order(robots_hint), [0.0] * (robots_hint + 1), [robots_hint] * (robots_hint + 1)
+    positions, x, previous = [], 0.0, None
+    for group in groups:
+        if previous is not None and group != previous:
+            x += 0.8   # a gap between group sizes (after a breakdown)
+        positions.append(x)
+        x += 1.0
+        previous = group
+    colours = ["0.35" if len(set(groups)) == 1 or g == groups[0] else "0.6" for g in groups]
+    bars = ax.bar(positions, heights, width=0.75, color=colours, edgecolor="black", zorder=3)
+    for bar, value in zip(bars, heights):
+        ax.annotate(f"{value:.1f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()), xytext=(0, 2),
+                    textcoords="offset points", ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(positions, labels)
+    ax.set_ylim(0, max(10.0, max(heights, default=0) * 1.3))   # room for the note at the top
+    ax.grid(axis="y", color="0.9", zorder=0)
+    ax.set_xlabel(f"state h:l (h robots last on high-value circuit {run.high_circuit})")
+    ax.set_ylabel("share of time [%]")
+    return list(bars)
+
+
+def _title(run: RunData) -> str:
+    info = run.info
+    robots = len(run.tracks) or len(info.robots)
+    seed = f", seed {run.seed}" if run.seed is not None else ""
+    cut = ", truncated recording" if not info.complete else ""
+    return f"{Path(info.path).name}: {robots} robots, {_duration(info.duration_s)} simulated{seed}{cut}"
+
+
+def _duration(seconds: float) -> str:
+    if seconds >= 3600:
+        return f"{seconds / 3600:.2f} h"
+    if seconds >= 120:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds:.0f} s"
+
+
+def _window_text(summary: Summary, start_s: float, end_s: float | None) -> str:
+    window = f"shares of {sum(summary.state_seconds.values()):.0f} s, from {start_s:g} s" + (
+        f" to {end_s:g} s" if end_s is not None else " to the end")
+    unassigned = summary.state_seconds.get("unassigned", 0.0)
+    note = f"\nnot counted: {unassigned:.0f} s before every robot\nhad reached a target" if unassigned else ""
+    return f"{window}{note}"
+
+
+def _figure(width: float, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(1, 2, width_ratios=(2.3, 1))
+    return fig, fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
+
+
+def render_picture(run: RunData, output: Path, start_s: float = 0.0, end_s: float | None = None,
+                   dpi: int = 150) -> None:
+    from matplotlib.collections import LineCollection
+
+    fig, arena, histogram = _figure(14, 6.4)
+    draw_arena(arena, run)
+    samples = sum(len(track.t) for track in run.tracks.values())
+    alpha = 0.8 if samples < 1500 else 0.55 if samples < 15000 else 0.35   # dense runs stay readable
+    for robot, track in sorted(run.tracks.items(), key=lambda item: wire.robot_index(item[0])):
+        segments, circuits = _segments(track)
+        arena.add_collection(LineCollection(segments, colors=[circuit_colour(c) for c in circuits],
+                                            linewidths=1.2, alpha=alpha, zorder=5, capstyle="round"))
+        arena.plot(track.x[0], track.y[0], marker="o", markersize=7, markerfacecolor="white",
+                   markeredgecolor="black", zorder=7)
+        _robot_body(arena, run, track.x[-1], track.y[-1], track.theta[-1], track.circuit[-1], robot)
+    arena.legend(handles=_legend_handles(run), loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=4,
+                 fontsize=8.5, frameon=False)
+    arena.set_title("Trajectories (ground truth, coloured by the circuit of the last target reached)",
+                    fontsize=11)
+    summary = summarize(run.events, start_s=start_s, end_s=end_s)
+    draw_histogram(histogram, run, summary, len(run.tracks))
+    histogram.set_title("Time per state h:l", fontsize=11)
+    histogram.annotate(_window_text(summary, start_s, end_s), (0.02, 0.98), xycoords="axes fraction", va="top",
+                       fontsize=8, color="0.3", wrap=True)
+    fig.suptitle(_title(run), fontsize=13, fontweight="bold")
+    if not run.scenario_recorded:
+        fig.text(0.01, 0.01, "arena: the paper's default (no world config in this recording)", fontsize=8,
+                 color="tab:red")
+    fig.savefig(output, dpi=dpi)
+
+
+def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0, fps: float = 8.0,
+                     trail_s: float = 60.0, dpi: int = 80) -> int:
+    """A GIF of the robots moving, with the time shares so far; returns the number of frames."""
+    from matplotlib.animation import PillowWriter
+    from matplotlib.collections import LineCollection
+
+    info = run.info
+    first = info.start_s or 0.0
+    last = info.end_s if info.end_s is not None else first
+    step = 60.0 / frames_per_minute
+    count = int((last - first) // step) + 1
+    if count > MAX_FRAMES:
+        step = (last - first) / (MAX_FRAMES - 1)
+        count = MAX_FRAMES
+    times = [first + i * step for i in range(count)]
+    if times[-1] < last:
+        times.append(last)
+    fig, arena, histogram = _figure(12, 5.2)
+    draw_arena(arena, run)
+    arena.legend(handles=_legend_handles(run, with_start=False), loc="upper center",
+                 bbox_to_anchor=(0.5, -0.11), ncols=3, fontsize=7.5, frameon=False)
+    title = fig.suptitle("", fontsize=11, fontweight="bold")
+    event_times = [e.stamp_ns for e in run.events]
+    robots_hint = max(1, len(run.tracks))
+    trails = LineCollection([], linewidths=1.2, alpha=0.6, zorder=5)
+    arena.add_collection(trails)
+    writer = PillowWriter(fps=fps)
+    dynamic: list = []
+    with writer.saving(fig, str(output), dpi):
+        for t in times:
+            for artist in dynamic:
+                artist.remove()
+            dynamic.clear()
+            t_ns = int(t * NS_PER_S)
+            # The shares so far: every event up to t, then a marker event at t that closes the interval.
+            upto = run.events[:bisect_right(event_times, t_ns)] + [wire.RunEvent(t_ns, "frame", (), 0)]
+            summary = summarize(upto)
+            histogram.clear()
+            draw_histogram(histogram, run, summary, robots_hint)
+            histogram.set_title("Time per state so far", fontsize=10)
+            segments, colours = [], []
+            present: dict[str, int] = {}
+            for robot, track in run.tracks.items():
+                i = bisect_right(track.t, t) - 1
+                if i < 0 or t - track.t[i] > GAP_SECONDS:
+                    continue   # not in the run (yet, or any more)
+                present[robot] = track.circuit[i]
+                seg, circuits = _segments(track, until=t, since=t - trail_s)
+                segments += seg
+                colours += [circuit_colour(c) for c in circuits]
+                dynamic.extend(_robot_body(arena, run, track.x[i], track.y[i], track.theta[i],
+                                           track.circuit[i], robot))
+            trails.set_segments(segments)
+            trails.set_color(colours)
+            state = _state_now(present, run.high_circuit)
+            title.set_text(f"{Path(info.path).name}: t = {_clock(t)} simulated, {len(present)} robots"
+                           + (f", state {state}" if state else ""))
+            writer.grab_frame()
+            if fig.get_layout_engine() is not None:
+                fig.set_layout_engine("none")   # laid out once, on the first frame: twice as fast after
+    return len(times)
+
+
+def _state_now(circuits: dict[str, int], high: int) -> str | None:
+    """h:l of the robots present, once each has reached a target."""
+    if not circuits or 0 in circuits.values():
+        return None
+    h = sum(1 for c in circuits.values() if c == high)
+    return f"{h}:{len(circuits) - h}"
+
+
+def _clock(seconds: float) -> str:
+    minutes, s = divmod(int(round(seconds)), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{s:02d}" if hours else f"{minutes}:{s:02d}"
+
+
+# ---------------------------------------------------------------- command line
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from tools.cli import positive_float
+
+    parser.add_argument("recording", type=Path, help="the .mcap recording to draw")
+    parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
+                        help="the picture to write: .png (default: next to the recording), .svg or .pdf; "
+                             "with --animate a .gif")
+    parser.add_argument("--animate", action="store_true",
+                        help="write a GIF of the robots moving instead of the picture (needs Pillow)")
+    parser.add_argument("--frames-per-minute", type=positive_float, default=6.0, metavar="N",
+                        help=f"with --animate: frames per simulated minute (default: 6; at most {MAX_FRAMES} "
+                             "frames in all)")
+    parser.add_argument("--fps", type=positive_float, default=8.0,
+                        help="with --animate: GIF frames per second of playback (default: 8)")
+    parser.add_argument("--start", type=float, default=0.0, metavar="SECONDS",
+                        help="time shares from this simulated second, e.g. the end of convergence (default: 0)")
+    parser.add_argument("--end", type=float, default=None, metavar="SECONDS",
+                        help="time shares up to this simulated second (default: the end)")
+    parser.add_argument("--dpi", type=int, default=None, help="resolution (default: 150 for pictures, 80 for GIFs)")
+
+
+def cmd_render(args) -> int:
+    from tools.cli import UsageError
+
+    suffix = ".gif" if args.animate else ".png"
+    output = args.output or args.recording.with_suffix(suffix)
+    if args.animate and output.suffix.lower() != ".gif":
+        raise UsageError(f"with --animate the output is a GIF: name it .gif, not {output.name}")
+    if not args.animate and output.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise UsageError(f"the output {output.name} should end in .png, .svg or .pdf (or use --animate and .gif)")
+    if output.is_dir() or not output.parent.is_dir():
+        raise UsageError(f"cannot write {output}: {'a directory' if output.is_dir() else 'no such directory'}")
+    if args.end is not None and args.end <= args.start:
+        raise UsageError(f"--end {args.end:g} must come after --start {args.start:g}")
+    if args.animate:
+        try:
+            import PIL  # noqa: F401  (PillowWriter needs it)
+        except ImportError:
+            raise UsageError("--animate needs Pillow: .venv/bin/pip install pillow") from None
+    try:
+        with truncation_reported("vchain render"):
+            run = load(args.recording)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    if not run.tracks:
+        raise UsageError(f"{args.recording} holds no world state (no {run.info.namespace}/world/state "
+                         "messages): nothing to draw")
+    if not run.scenario_recorded:
+        print(f"vchain render: note: {args.recording} holds no world config; drawing the paper's default arena",
+              file=sys.stderr)
+    try:
+        if args.animate:
+            frames = render_animation(run, output, args.frames_per_minute, args.fps, dpi=args.dpi or 80)
+            print(f"vchain render: wrote {output} ({frames} frames, {len(run.tracks)} robots)")
+        else:
+            render_picture(run, output, args.start, args.end, dpi=args.dpi or 150)
+            print(f"vchain render: wrote {output}")
+    except OSError as exc:
+        raise UsageError(f"cannot write {output}: {exc.strerror or exc}") from None
+    return 0
