@@ -65,6 +65,7 @@ class Agent:
         self.state = 0
         self._positions = {b.id: (b.x, b.y) for b in scenario.beacons}
         self._rearm_ticks = max(1, round(scenario.avoidance.rearm_seconds / scenario.clock.dt))
+        self._behaviours: dict[tuple, str] = {}   # (action index, low-level behaviour) -> the command's behaviour text
 
     def applicable(self, carrying: bool) -> list[int]:
         role = SINK if carrying else SOURCE
@@ -78,8 +79,11 @@ class Agent:
         linear, angular, low_level = approach(obs, self.action.beacon_id, goal, self.laser, self.limits,
                                               self.motor, self.rng)
         self._count_avoidance(obs)
+        behaviour = self._behaviours.get((self.action.index, low_level))
+        if behaviour is None:
+            behaviour = self._behaviours[self.action.index, low_level] = f"{self.action.name}: {low_level}"
         command = wire.Command(obs.tick, obs.stamp_ns, self.robot_id, linear, angular, self.action.beacon_id,
-                               f"{self.action.name}: {low_level}")
+                               behaviour)
         return command, status
 
     def _decide(self, obs: wire.Observation) -> wire.AgentStatus:

@@ -54,9 +54,29 @@ class Laser:
         side = np.abs(self.angles) <= _SIDE_HALF_ANGLE
         self.right = np.flatnonzero(side & (self.angles < 0))
         self.left = np.flatnonzero(side & (self.angles > 0))
+        # each of these is one run of indices: a slice reads the same beams, cheaper than fancy indexing
+        self._front, self._right, self._left = (self._run(self.front), self._run(self.right), self._run(self.left))
+        self._last_scan: np.ndarray | None = None     # the read-only scan whose clearance is _last_clearance
+        self._last_clearance = math.inf
+
+    @staticmethod
+    def _run(indices: np.ndarray):
+        if len(indices) and indices[-1] - indices[0] + 1 == len(indices):
+            return slice(int(indices[0]), int(indices[-1]) + 1)
+        return indices
+
+    def side_means(self, laser_ranges: np.ndarray) -> tuple[float, float]:
+        """Mean range on the right and on the left."""
+        return float(laser_ranges[self._right].mean()), float(laser_ranges[self._left].mean())
 
     def front_clearance(self, laser_ranges: np.ndarray) -> float:
-        return float(laser_ranges[self.front].min())
+        # A controller asks twice per observation; a decoded scan is read-only, so its answer can be kept.
+        if laser_ranges is self._last_scan:
+            return self._last_clearance
+        clearance = float(np.minimum.reduce(laser_ranges[self._front]))
+        if isinstance(laser_ranges, np.ndarray) and not laser_ranges.flags.writeable:
+            self._last_scan, self._last_clearance = laser_ranges, clearance
+        return clearance
 
 
 def _wrap(angle: float) -> float:
@@ -111,8 +131,7 @@ def avoid(laser: Laser, laser_ranges: np.ndarray, limits: DriveLimits, state: Mo
         state.avoid_ticks = 0
         return None
     if state.avoid_turn == 0.0:
-        right = float(laser_ranges[laser.right].mean())
-        left = float(laser_ranges[laser.left].mean())
+        right, left = laser.side_means(laser_ranges)
         state.avoid_turn = 1.0 if left > right * 1.15 else -1.0   # alike: keep right, as traffic does
     state.avoid_ticks += 1
     span = max(1e-6, limits.avoid_distance - _CREEP_DISTANCE)
@@ -160,21 +179,51 @@ def _crosses(a: tuple[float, float], b: tuple[float, float], wall) -> bool:
             and side(cx, cy, dx, dy, ax, ay) * side(cx, cy, dx, dy, bx, by) < 0)
 
 
-def waypoint(pose, target_xy: tuple[float, float], walls) -> tuple[float, float]:
-    """Where target-location approach heads: the target, or, when an inner wall of the known map is in the
-    way, a point just past whichever end of that wall makes the shorter way round."""
-    here = (pose[0], pose[1])
+_ROUTES: dict[int, tuple] = {}   # id(walls) -> (walls, per-wall grown segment and way-round points)
+
+
+def _routes(walls) -> tuple:
+    """Per wall: its grown segment (cx, cy, dx, dy), that segment's direction, and the two way-round points.
+
+    Computed once per walls tuple (the map never changes), with the arithmetic waypoint always used.
+    """
+    entry = _ROUTES.get(id(walls))
+    if entry is not None and entry[0] is walls:
+        return entry[1]
+    routes = []
     for x1, y1, x2, y2 in walls:
         length = math.hypot(x2 - x1, y2 - y1) or 1.0
         ux, uy = (x2 - x1) / length, (y2 - y1) / length
         # The wall grown by a body width at each end: a path that only grazes its end is blocked too.
-        grown = (x1 - ux * _BODY_CLEARANCE, y1 - uy * _BODY_CLEARANCE, x2 + ux * _BODY_CLEARANCE,
-                 y2 + uy * _BODY_CLEARANCE)
-        if not _crosses(here, target_xy, grown):
-            continue
+        cx, cy = x1 - ux * _BODY_CLEARANCE, y1 - uy * _BODY_CLEARANCE
+        dx, dy = x2 + ux * _BODY_CLEARANCE, y2 + uy * _BODY_CLEARANCE
         ends = [(x1 - ux * _WAYPOINT_MARGIN, y1 - uy * _WAYPOINT_MARGIN),
                 (x2 + ux * _WAYPOINT_MARGIN, y2 + uy * _WAYPOINT_MARGIN)]
-        return min(ends, key=lambda e: math.dist(here, e) + math.dist(e, target_xy))
+        routes.append((cx, cy, dx, dy, dx - cx, dy - cy, ends))
+    routes = tuple(routes)
+    if isinstance(walls, tuple):   # immutable: safe to keep
+        if len(_ROUTES) > 64:
+            _ROUTES.clear()
+        _ROUTES[id(walls)] = (walls, routes)
+    return routes
+
+
+def waypoint(pose, target_xy: tuple[float, float], walls) -> tuple[float, float]:
+    """Where target-location approach heads: the target, or, when an inner wall of the known map is in the
+    way, a point just past whichever end of that wall makes the shorter way round."""
+    ax, ay = pose[0], pose[1]
+    bx, by = target_xy
+    abx, aby = bx - ax, by - ay
+    for cx, cy, dx, dy, cdx, cdy, ends in _routes(walls):
+        # _crosses((ax, ay), target_xy, grown wall), written out
+        if (abx * (cy - ay) - aby * (cx - ax)) * (abx * (dy - ay) - aby * (dx - ax)) < 0 \
+                and (cdx * (ay - cy) - cdy * (ax - cx)) * (cdx * (by - cy) - cdy * (bx - cx)) < 0:
+            # min(ends, key=way round), written out: the first of the two on a tie
+            here, (first, second) = (ax, ay), ends
+            if math.dist(here, second) + math.dist(second, target_xy) < \
+                    math.dist(here, first) + math.dist(first, target_xy):
+                return second
+            return first
     return target_xy
 
 

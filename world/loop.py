@@ -62,6 +62,7 @@ class LockstepLoop:
         self._state_every = max(1, round(clock.state_period / clock.dt))
         self.need_recorder = False
         self.recorder_present = False
+        self._obs_keys: dict[str, str] = {}     # robot id -> its observation key, built once
 
     # ------------------------------------------------------------ inputs
     def on_join(self, robot_id: str) -> None:
@@ -136,7 +137,8 @@ class LockstepLoop:
         if self._pending_values is not None:
             out += self._emit([(self.keys.event("values"), self.world.set_values(self._pending_values))])
             self._pending_values = None
-        out += self._admit_joins()
+        if self._pending_joins:
+            out += self._admit_joins()
         if self.world.tick % self._state_every == 0:
             out += self._emit([(self.keys.state, self.world.state())])
         return out + self._observe()
@@ -144,7 +146,11 @@ class LockstepLoop:
     def _observe(self) -> Outbox:
         final = self.world.tick >= self.end_tick
         observations = self.world.observe(final=final)
-        out = self._emit([(self.keys.obs(rid), obs) for rid, obs in observations.items()])
+        keys = self._obs_keys
+        for rid in observations:
+            if rid not in keys:
+                keys[rid] = self.keys.obs(rid)
+        out = self._emit([(keys[rid], obs) for rid, obs in observations.items()])
         self.awaiting = set() if final else set(observations)
         if final:
             self.phase = FINISHED
@@ -168,8 +174,9 @@ class LockstepLoop:
 
     def _emit(self, messages: list[tuple[str, object]]) -> Outbox:
         out = []
+        published, encode = self.published, wire.encode
         for key, msg in messages:
-            payload = wire.encode(msg)
-            self.published[key] = self.published.get(key, 0) + 1
+            payload = encode(msg)
+            published[key] = published.get(key, 0) + 1
             out.append((key, payload))
         return out

@@ -1,4 +1,9 @@
-"""pymunk physics of the arena: static walls and differential-drive robot bodies that collide."""
+"""pymunk physics of the arena: static walls and differential-drive robot bodies that collide.
+
+pymunk's Python attribute layer costs far more than its C core at this size (six bodies: a space step is well
+under a microsecond of C), so the tick calls the Chipmunk functions that pymunk's own properties call, on the same
+bodies, and reads every pose once per tick: the poses after a step are cached until the next step, add or remove.
+"""
 from __future__ import annotations
 
 import math
@@ -8,8 +13,18 @@ import pymunk
 
 from world.protocol.scenario import Scenario
 
+try:   # the C library behind pymunk's Body properties; the public API below is the fallback
+    from pymunk._chipmunk_cffi import lib as _chipmunk
+except ImportError:  # pragma: no cover - another pymunk layout
+    _chipmunk = None
+
 _STALL_FRACTION = 0.3     # moving less than this share of the commanded distance is a stall
 _MIN_STALL_SPEED = 0.05   # m/s; below this command a robot is not trying to move
+
+
+def _clamp(value: float, limit: float) -> float:
+    """np.clip(value, -limit, limit) for one float, nan included."""
+    return value if -limit <= value <= limit else min(max(value, -limit), limit)
 
 
 def wall_segments(scenario: Scenario) -> list[tuple[float, float, float, float]]:
@@ -30,6 +45,9 @@ class Physics:
             wall = pymunk.Segment(self.space.static_body, (x1, y1), (x2, y2), 0.01)
             wall.friction = 0.0
             self.space.add(wall)
+        self._fast = _chipmunk is not None and hasattr(self.space, "_space")
+        self._cached_ids: list[str] | None = None   # the ids whose poses _cached_poses holds, in order
+        self._cached_poses: np.ndarray | None = None
 
     def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
         body_cfg = self.scenario.robot
@@ -41,40 +59,100 @@ class Physics:
         shape.friction = 0.0
         self.space.add(body, shape)
         self.bodies[robot_id] = body
+        self._cached_ids = None
+        self._fast = self._fast and hasattr(body, "_body")
 
     def remove(self, robot_id: str) -> None:
         body = self.bodies.pop(robot_id)
         self.space.remove(body, *body.shapes)
+        self._cached_ids = None
 
     def poses(self, robot_ids: list[str]) -> np.ndarray:
-        out = np.empty((len(robot_ids), 3))
-        for row, robot_id in enumerate(robot_ids):
-            body = self.bodies[robot_id]
-            out[row, 0], out[row, 1] = body.position
-            out[row, 2] = body.angle
-        return out
+        """(N, 3) x, y, heading in robot_ids order. Read-only: the same array serves until the next step."""
+        if self._cached_ids is not None and self._cached_ids == robot_ids:
+            return self._cached_poses
+        poses = self._read([self.bodies[r] for r in robot_ids])
+        self._cached_ids, self._cached_poses = list(robot_ids), poses
+        return poses
+
+    def _read(self, bodies: list[pymunk.Body]) -> np.ndarray:
+        if self._fast:
+            get_position, get_angle = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetAngle
+            values = []
+            for body in bodies:
+                handle = body._body
+                p = get_position(handle)
+                values += (p.x, p.y, get_angle(handle))
+        else:
+            values = [v for body in bodies for v in (*body.position, body.angle)]
+        poses = np.fromiter(values, dtype=np.float64, count=len(values)).reshape(len(bodies), 3)
+        poses.flags.writeable = False
+        return poses
 
     def is_free(self, x: float, y: float, clearance: float) -> bool:
         return all(math.hypot(b.position.x - x, b.position.y - y) >= clearance for b in self.bodies.values())
 
-    def step(self, robot_ids: list[str], velocities: np.ndarray, dt: float, substeps: int) -> np.ndarray:
-        """Drive each robot at its clamped (v, w) for dt; returns a stall flag per robot."""
+    def step(self, robot_ids: list[str], velocities, dt: float, substeps: int) -> list[bool]:
+        """Drive each robot at its clamped (v, w) for dt (velocities: one (v, w) row per robot); returns a stall
+        flag per robot.
+
+        Plain Python floats for the handful of robots (numpy's per-call cost is larger than the arithmetic);
+        the same operations, in the same order, as numpy's clip, cos, sin and products.
+        """
         limits = self.scenario.robot
-        linear = np.clip(velocities[:, 0], -limits.max_speed, limits.max_speed)
-        angular = np.clip(velocities[:, 1], -limits.max_turn_rate, limits.max_turn_rate)
-        before = self.poses(robot_ids)[:, :2]
+        max_speed, max_turn = limits.max_speed, limits.max_turn_rate
+        rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
+        before = self.poses(robot_ids)
         bodies = [self.bodies[r] for r in robot_ids]
-        # Wheel speeds are set once a tick (pymunk attribute writes are slow); contacts act at every substep.
-        headings = np.array([body.angle for body in bodies])
-        vx, vy = (linear * np.cos(headings)).tolist(), (linear * np.sin(headings)).tolist()
-        for body, x_speed, y_speed, w in zip(bodies, vx, vy, angular.tolist()):
-            body.velocity = (x_speed, y_speed)
-            body.angular_velocity = w
+        cos, sin = math.cos, math.sin
         sub_dt = dt / substeps
-        for _ in range(substeps):
-            self.space.step(sub_dt)
-        for body in bodies:
-            body.angle = math.remainder(body.angle, math.tau)
-        moved = np.hypot(*(self.poses(robot_ids)[:, :2] - before).T)
-        trying = np.abs(linear) > _MIN_STALL_SPEED
-        return trying & (moved < _STALL_FRACTION * np.abs(linear) * dt)
+        space = self.space
+        linear = []
+        if self._fast:
+            set_velocity, set_spin = _chipmunk.cpBodySetVelocity, _chipmunk.cpBodySetAngularVelocity
+            # Wheel speeds are set once a tick; contacts act at every substep.
+            for body, (v, w), heading in zip(bodies, rows, before[:, 2].tolist()):
+                v, w = float(v), float(w)
+                if not -max_speed <= v <= max_speed:
+                    v = _clamp(v, max_speed)
+                if not -max_turn <= w <= max_turn:
+                    w = _clamp(w, max_turn)
+                linear.append(v)
+                handle = body._body
+                set_velocity(handle, (v * cos(heading), v * sin(heading)))
+                set_spin(handle, w)
+            # Space.step's own bookkeeping is for bodies just added or removed and for callbacks (none here)
+            if space._bodies_to_check or space._add_later or space._removed_shapes or space.threaded:
+                for _ in range(substeps):
+                    space.step(sub_dt)
+            else:
+                step, handle = _chipmunk.cpSpaceStep, space._space
+                for _ in range(substeps):
+                    step(handle, sub_dt)
+            get_position, get_angle = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetAngle
+            poses = []
+            for body in bodies:
+                handle = body._body
+                p, angle = get_position(handle), get_angle(handle)
+                if angle > math.pi or angle < -math.pi:
+                    # math.remainder leaves angles in [-pi, pi] as they are: only the others are written back
+                    angle = math.remainder(angle, math.tau)
+                    _chipmunk.cpBodySetAngle(handle, angle)
+                poses += (p.x, p.y, angle)
+        else:
+            for body, (v, w), heading in zip(bodies, rows, before[:, 2].tolist()):
+                v, w = _clamp(float(v), max_speed), _clamp(float(w), max_turn)
+                linear.append(v)
+                body.velocity = (v * cos(heading), v * sin(heading))
+                body.angular_velocity = w
+            for _ in range(substeps):
+                space.step(sub_dt)
+            for body in bodies:
+                body.angle = math.remainder(body.angle, math.tau)
+            poses = [v for body in bodies for v in (*body.position, body.angle)]
+        after = np.fromiter(poses, dtype=np.float64, count=len(poses)).reshape(len(bodies), 3)
+        after.flags.writeable = False
+        self._cached_ids, self._cached_poses = list(robot_ids), after
+        shift = after[:, :2] - before[:, :2]
+        moved = np.hypot(shift[:, 0], shift[:, 1]).tolist()
+        return [abs(v) > _MIN_STALL_SPEED and m < _STALL_FRACTION * abs(v) * dt for v, m in zip(linear, moved)]

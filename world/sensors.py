@@ -1,5 +1,17 @@
 """Every robot's laser, beacon-finder and colour-blob readings from ground-truth poses, vectorised with numpy.
-Pure geometry, no I/O and no physics engine, so the world, tests and offline tools all get identical readings."""
+Pure geometry, no I/O and no physics engine, so the world, tests and offline tools all get identical readings.
+
+Written for few numpy calls per tick: at these sizes (a handful of robots, 181 beams) a call costs about a
+microsecond, more than its arithmetic. So:
+- everything static is computed once, including which inner walls close an axis-aligned rectangle (a block):
+  a beam or a sight line meets such a block where it enters it, one slab test instead of four segment tests;
+- positions and headings are complex numbers, so every change of frame is one product;
+- the robot-to-robot (and robot-to-beacon) offsets, distances and bearings of a tick are computed once and shared
+  by the laser and both finders;
+- the sight lines of the beacon finder and of the blob finder are tested together, in one pass, against every
+  block, wall and robot (the arena's own walls cannot cut a line between points inside it, so they are skipped
+  whenever every robot is inside).
+"""
 from __future__ import annotations
 
 import math
@@ -9,9 +21,9 @@ import numpy as np
 
 from world.protocol.scenario import Scenario
 
-_PARALLEL_EPS = 1e-12     # a ray this close to parallel to a segment or slab never crosses it
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it
 _WINDOW_MARGIN = 1e-6     # beam-index slack so the angular cull never drops a grazing beam
+_INF = math.inf
 
 
 @dataclass
@@ -33,50 +45,100 @@ def relative_bearing(frames: np.ndarray, offset: np.ndarray) -> np.ndarray:
     return wrap_angle(np.arctan2(cos * oy - sin * ox, cos * ox + sin * oy))
 
 
-def ray_hits(origins: np.ndarray, directions: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Distance along each unit ray to its segment (inf when missed); all arguments broadcast.
+def axis_rectangles(segments) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, ...]]]:
+    """Split wall segments into axis-aligned rectangles that four of them close exactly, as
+    (x_min, y_min, x_max, y_max), and the segments left over."""
+    segments = [tuple(float(v) for v in s) for s in segments]
+    ends = [tuple(sorted(((x1, y1), (x2, y2)))) for x1, y1, x2, y2 in segments]
+    used: set[int] = set()
+    rectangles = []
 
-    origins and directions end in (x, y), segments in (x1, y1, x2, y2).
-    """
-    ax, ay = segments[..., 0], segments[..., 1]
-    ex, ey = segments[..., 2] - ax, segments[..., 3] - ay
-    dx, dy = directions[..., 0], directions[..., 1]
-    wx, wy = ax - origins[..., 0], ay - origins[..., 1]
-    denom = dx * ey - dy * ex
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (wx * ey - wy * ex) / denom
-        s = (wx * dy - wy * dx) / denom
-    hit = (np.abs(denom) > _PARALLEL_EPS) & (t >= 0.0) & (s >= 0.0) & (s <= 1.0)
-    return np.where(hit, t, np.inf)
+    def find(end, taken):
+        return next((k for k, e in enumerate(ends) if k not in used and k not in taken and e == end), None)
 
-
-def ray_box_hits(origins: np.ndarray, directions: np.ndarray, frames: np.ndarray, half_extents) -> np.ndarray:
-    """Distance along each unit ray to the edges of its rectangle (inf when missed); all arguments broadcast.
-
-    frames end in (centre x, centre y, cos heading, sin heading). A slab test in the rectangle's own frame:
-    the entry distance, or the exit distance for a ray starting inside, is the nearest edge crossing.
-    """
-    cos, sin = frames[..., 2], frames[..., 3]
-    rx, ry = origins[..., 0] - frames[..., 0], origins[..., 1] - frames[..., 1]
-    dx, dy = directions[..., 0], directions[..., 1]
-    near, far = None, None
-    for offset, step, half in ((cos * rx + sin * ry, cos * dx + sin * dy, half_extents[0]),
-                               (cos * ry - sin * rx, cos * dy - sin * dx, half_extents[1])):
-        # a ray parallel to a slab gets a huge finite crossing: never within range, and no 0/0
-        step = np.where(np.abs(step) < _PARALLEL_EPS, _PARALLEL_EPS, step)
-        t1, t2 = (-half - offset) / step, (half - offset) / step
-        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
-        near = lo if near is None else np.maximum(near, lo)
-        far = hi if far is None else np.minimum(far, hi)
-    t = np.where(near >= 0.0, near, far)
-    return np.where((near <= far) & (far >= 0.0), t, np.inf)
+    for i, ((x0, y0), (x1, y1)) in enumerate(ends):
+        if i in used or y0 != y1 or x0 == x1:
+            continue
+        for j, ((u0, v0), (u1, v1)) in enumerate(ends):
+            if j in used or j == i or v0 != v1 or v0 == y0 or (u0, u1) != (x0, x1):
+                continue
+            low, high = min(y0, v0), max(y0, v0)
+            left = find(((x0, low), (x0, high)), (i, j))
+            right = find(((x1, low), (x1, high)), (i, j, left))
+            if left is not None and right is not None:
+                used.update((i, j, left, right))
+                rectangles.append((x0, low, x1, high))
+                break
+    return rectangles, [s for k, s in enumerate(segments) if k not in used]
 
 
-def expand_windows(first: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Flatten index windows [first, first + count) into (window index, element index) pairs."""
-    owner = np.repeat(np.arange(len(counts)), counts)
-    starts = np.cumsum(counts) - counts
-    return owner, first[owner] + np.arange(counts.sum()) - starts[owner]
+class _Geometry:
+    """One tick's poses as the sensors use them, and what robots and beacons look like from each robot."""
+
+    __slots__ = ("n", "xy", "cs", "position", "heading", "unheading", "offset", "polar", "distance", "bearing",
+                 "overlap", "inside")
+
+    def __init__(self, model: "SensorModel", poses: np.ndarray):
+        n = self.n = len(poses)
+        self.xy = np.ascontiguousarray(poses[:, :2])            # (N, 2) centres
+        cs = self.cs = np.empty((n, 2))                          # (N, 2) cos, sin of the headings
+        np.cos(poses[:, 2], out=cs[:, 0])
+        np.sin(poses[:, 2], out=cs[:, 1])
+        self.position = self.xy.view(np.complex128).reshape(n)  # the same numbers as complex x + iy
+        self.heading = cs.view(np.complex128).reshape(n)
+        self.unheading = self.heading.conjugate()                # turns world offsets into a robot's frame
+        layout = model._layout(n)
+        # [robot, other]: other robots first, then the beacons; offset is other minus robot in the world frame
+        offset = self.offset = np.concatenate([self.position, model._beacon_position]) - self.position[:, None]
+        local = offset * self.unheading[:, None]                  # the same offsets in the robot's own frame
+        polar = self.polar = np.empty((2, n, layout.columns))   # distance and bearing, gathered together
+        self.distance, self.bearing = polar[0], polar[1]
+        np.hypot(offset.real, offset.imag, out=self.distance)
+        self.distance += layout.self_inf                             # a robot never sees itself
+        np.arctan2(local.imag, local.real, out=self.bearing)      # in [-pi, pi]; -pi is reported as pi
+        # a centre inside another robot's circumcircle happens only when bodies overlap (never in the physics)
+        self.overlap = n > 1 and float(self.distance[:, :n].min()) <= model.body_radius
+        # every centre strictly inside the arena box (the physics keeps them there)
+        self.inside = n == 0 or (float(self.xy.min()) > 0.0 and float((model._extent - self.xy).min()) > 0.0)
+
+
+class _Occluders:
+    """Everything that can cut a sight line, as rectangles in their own frames: static ones first, robots last."""
+
+    def __init__(self, centre: np.ndarray, unaxis: np.ndarray, half: np.ndarray, n: int, columns: int,
+                 body_half: tuple[float, float]):
+        static = self.static = len(centre)
+        # buffers whose robot part each tick overwrites
+        self.centres = np.concatenate([centre, np.zeros(n, dtype=np.complex128)])
+        self.turns = np.concatenate([unaxis, np.ones(n, dtype=np.complex128)])
+        self.high = np.concatenate([half.reshape(-1, 2), np.tile(body_half, (n, 1))])
+        self.low = -self.high
+        # per (robot, other) sight line: the line parameter before which a crossing counts; -inf (never) for
+        # the robot itself and, for a line to another robot, that robot
+        reach = np.ones((n, columns, static + n))
+        robots = np.arange(n)
+        reach[robots, :, static + robots] = -_INF
+        reach[robots[:, None], robots[None, :], static + robots[None, :]] = -_INF
+        self.reach = reach.reshape(n * columns, static + n)
+
+
+class _Layout:
+    """Constants that depend only on the number of robots, built once per robot count."""
+
+    def __init__(self, model: "SensorModel", n: int):
+        k = len(model._beacon_position)
+        columns = n + k
+        self.columns = columns
+        self.self_inf = np.zeros((n, columns))
+        self.self_inf[:, :n][np.eye(n, dtype=bool)] = _INF
+        # what each column of the geometry needs to be seen: robots by the camera, beacons by the beacon finder
+        self.blob_range = np.concatenate([np.full(n, model._blob_max_range), np.full(k, -1.0)])
+        self.both_range = np.concatenate([np.full(n, model._blob_max_range), np.full(k, model._beacon_detect)])
+        self.half_fov = np.concatenate([np.full(n, model._blob_fov / 2.0), np.full(k, model._beacon_half_fov)])
+        self.tolerance = np.concatenate([np.zeros(n), np.full(k, _WALL_TOLERANCE)])
+        body = model.body_half_extents
+        self.occluders_inside = _Occluders(*model._inner_occluders, n, columns, body)
+        self.occluders_all = _Occluders(*model._all_occluders, n, columns, body)
 
 
 class SensorModel:
@@ -88,6 +150,7 @@ class SensorModel:
         w, h = arena.width, arena.height
         boundary = [(0.0, 0.0, w, 0.0), (w, 0.0, w, h), (w, h, 0.0, h), (0.0, h, 0.0, 0.0)]
         self.wall_segments = np.array(boundary + [tuple(s) for s in arena.walls], dtype=np.float64)
+        self.inner_wall_segments = self.wall_segments[4:]
         self.beam_angles = self._beam_angles(laser.beams, math.radians(laser.fov_deg))
         # a robot's window (under 180 deg wide) can straddle the +-pi seam only in a field wider than 180 deg
         self.window_shifts = np.array([-2.0 * np.pi, 0.0, 2.0 * np.pi] if laser.fov_deg > 180.0 else [0.0])
@@ -99,9 +162,69 @@ class SensorModel:
         self.body_corners = np.array([(half_l, half_w), (-half_l, half_w), (-half_l, -half_w), (half_l, -half_w)])
         self.body_half_extents = (half_l, half_w)
         self.body_radius = math.hypot(half_l, half_w)
-        self.arena_frame = np.array([w / 2.0, h / 2.0, 1.0, 0.0])
-        self.arena_half_extents = (w / 2.0, h / 2.0)
-        self.inner_wall_segments = self.wall_segments[4:]
+        self._precompute(scenario)
+
+    def _precompute(self, scenario: Scenario) -> None:
+        laser, arena = scenario.laser, scenario.arena
+        beams = self._beams = len(self.beam_angles)
+        self._max_range = float(laser.max_range)
+        self._noise_std = float(laser.noise_std)
+        self._extent = np.array([arena.width, arena.height])
+        ux, uy = self.beam_directions[:, 0], self.beam_directions[:, 1]
+        self._ux, self._uy = ux.copy(), uy.copy()
+        self._beam_complex = ux + 1j * uy
+        step = float((self.beam_angles[-1] - self.beam_angles[0]) / (beams - 1)) if beams > 1 else 1.0
+        self._beams_per_radian = 1.0 / step
+        self._first_beam = float(self.beam_angles[0]) / step
+        self._window_whole = np.where(self.window_shifts == 0.0, beams - 1, -1)
+        self._arange = np.arange(beams + 1)
+        self._body_low = -np.array(self.body_half_extents)
+        self._body_high = np.array(self.body_half_extents)
+        # inner walls: closed axis-aligned rectangles (blocks), and loose segments
+        rectangles, loose = axis_rectangles(self.inner_wall_segments)
+        blocks = np.array(rectangles, dtype=np.float64).reshape(-1, 4)
+        self._blocks = [(b[:2].reshape(2, 1), b[2:].reshape(2, 1)) for b in blocks]   # (low, high) corners
+        loose = np.array(loose, dtype=np.float64).reshape(-1, 4)
+        self._loose = len(loose)
+        self._loose_ax, self._loose_ay = loose[:, 0].copy(), loose[:, 1].copy()
+        self._loose_ex, self._loose_ey = loose[:, 2] - loose[:, 0], loose[:, 3] - loose[:, 1]
+        # sight-line occluders: blocks and loose walls (walls as rectangles of zero width), and the arena walls
+        self._inner_occluders = self._occluders(blocks, loose)
+        self._all_occluders = self._occluders(blocks, np.concatenate([loose, self.wall_segments[:4]]))
+        bf, cam = scenario.beacon_finder, scenario.blob_finder
+        self._beacon_position = self.beacon_positions[:, 0] + 1j * self.beacon_positions[:, 1]
+        # beacons in the closed arena box: a line from inside to one meets the arena walls only at its end
+        self._beacons_in_box = bool(((self.beacon_positions >= 0.0) & (self.beacon_positions <= self._extent)).all())
+        self._beacon_detect = float(bf.detect_range)
+        self._beacon_id_range = float(bf.id_range)
+        self._beacon_half_fov = math.radians(bf.fov_deg) / 2.0
+        self._blob_fov = math.radians(cam.fov_deg)
+        self._blob_max_range = float(cam.max_range)
+        self._blob_half_width = scenario.robot.width / 2.0
+        self._image_width = cam.image_width
+        self._layouts: dict[int, _Layout] = {}
+
+    @staticmethod
+    def _occluders(blocks: np.ndarray, walls: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(centres, turns into their frames, half extents) of blocks and of walls of non-zero length."""
+        ax, ay = walls[:, 0], walls[:, 1]
+        ex, ey = walls[:, 2] - ax, walls[:, 3] - ay
+        length = np.hypot(ex, ey)
+        real = length > 0.0
+        centre = np.concatenate([(blocks[:, 0] + blocks[:, 2]) / 2.0 + 1j * (blocks[:, 1] + blocks[:, 3]) / 2.0,
+                                 ((ax + ex / 2.0) + 1j * (ay + ey / 2.0))[real]])
+        unaxis = np.concatenate([np.ones(len(blocks), dtype=np.complex128),
+                                 ((ex - 1j * ey) / np.where(real, length, 1.0))[real]])
+        half = np.concatenate([np.stack([(blocks[:, 2] - blocks[:, 0]) / 2.0, (blocks[:, 3] - blocks[:, 1]) / 2.0],
+                                        axis=1),
+                               np.stack([length / 2.0, np.zeros_like(length)], axis=1)[real]])
+        return centre, unaxis, half
+
+    def _layout(self, n: int) -> _Layout:
+        layout = self._layouts.get(n)
+        if layout is None:
+            layout = self._layouts[n] = _Layout(self, n)
+        return layout
 
     @staticmethod
     def _beam_angles(beams: int, fov: float) -> np.ndarray:
@@ -120,7 +243,11 @@ class SensorModel:
     @staticmethod
     def robot_frames(poses: np.ndarray) -> np.ndarray:
         """(N, 4): centre x, centre y, cos heading, sin heading of each robot rectangle."""
-        return np.column_stack([poses[:, 0], poses[:, 1], np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        frames = np.empty((len(poses), 4))
+        frames[:, :2] = poses[:, :2]
+        np.cos(poses[:, 2], out=frames[:, 2])
+        np.sin(poses[:, 2], out=frames[:, 3])
+        return frames
 
     def sense(self, poses: np.ndarray, rng: np.random.Generator, laser: bool = True) -> SensorFrame:
         """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise.
@@ -129,148 +256,203 @@ class SensorModel:
         beacon finder it drives run slower than the camera.
         """
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-        frames = self.robot_frames(poses)
-        return SensorFrame(
-            laser_ranges=self.laser_ranges(frames, rng) if laser else None,
-            beacons=self.beacon_readings(frames) if laser else None,
-            blobs=self.blob_readings(frames),
-        )
+        geometry = _Geometry(self, poses)
+        ranges = self._laser(geometry, rng) if laser else None
+        beacons, blobs = self._sightings(geometry, laser)
+        return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)
+
+    @staticmethod
+    def _poses_of(frames: np.ndarray) -> np.ndarray:
+        return np.column_stack([frames[:, 0], frames[:, 1], np.arctan2(frames[:, 3], frames[:, 2])])
+
+    def laser_ranges(self, frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The laser alone, from (N, 4) robot_frames."""
+        return self._laser(_Geometry(self, self._poses_of(frames)), rng)
+
+    def beacon_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
+        return self._sightings(_Geometry(self, self._poses_of(frames)), True)[0]
+
+    def blob_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
+        return self._sightings(_Geometry(self, self._poses_of(frames)), False)[1]
 
     # -- laser ------------------------------------------------------------------------------------
 
     def beam_world_directions(self, frames: np.ndarray) -> np.ndarray:
         """(N, beams, 2) unit vectors of every beam in the world frame."""
         c, s = frames[:, 2:3], frames[:, 3:4]
-        bx, by = self.beam_directions[:, 0], self.beam_directions[:, 1]
+        bx, by = self._ux, self._uy
         return np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
 
-    def laser_ranges(self, frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        laser = self.scenario.laser
-        centres = frames[:, None, :2]
-        directions = self.beam_world_directions(frames)
-        # the boundary walls form one box, so a single slab test replaces four segment tests
-        ranges = ray_box_hits(centres, directions, self.arena_frame, self.arena_half_extents)
-        if len(self.inner_wall_segments):
-            inner = ray_hits(centres[..., None, :], directions[:, :, None, :], self.inner_wall_segments)
-            ranges = np.minimum(ranges, inner.min(axis=-1))
-        ranges = np.minimum(ranges, laser.max_range)
-        self._add_robot_hits(ranges, frames, directions)
-        if laser.noise_std > 0.0:
-            ranges = np.clip(ranges + rng.normal(0.0, laser.noise_std, ranges.shape), 0.0, laser.max_range)
-        return ranges.astype(np.float32)
+    def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ranges = self._wall_ranges(g) if g.n else np.empty((0, self._beams))
+            if g.n > 1:
+                self._add_robot_hits(ranges, g)
+        if self._noise_std > 0.0:
+            # the numbers of rng.normal(0.0, noise_std, shape): the same draws, scaled the same way
+            noise = rng.standard_normal(ranges.shape)
+            noise *= self._noise_std
+            ranges += noise
+            np.maximum(ranges, 0.0, out=ranges)     # np.clip(ranges, 0, max_range), then float32, in two calls
+        return np.minimum(ranges, self._max_range, out=np.empty(ranges.shape, dtype=np.float32))
 
-    def _add_robot_hits(self, ranges: np.ndarray, frames: np.ndarray, directions: np.ndarray) -> None:
-        """Lower ranges (in place) where beams hit other robots.
+    def _wall_ranges(self, g: _Geometry) -> np.ndarray:
+        """(N, beams) distance to the nearest wall, at most max_range. Expects np.errstate to ignore x/0."""
+        n, beams = g.n, self._beams
+        # every beam in the world frame, one complex product; [:, 0] is dx, [:, 1] dy
+        direction = g.heading[:, None] * self._beam_complex
+        direction = np.stack([direction.real, direction.imag], axis=1)       # (N, 2, beams)
+        centre = g.xy[:, :, None]
+        inverse = 1.0 / direction
+        if g.inside:
+            # From inside the arena box a beam leaves through the wall it runs toward: per axis the positive of
+            # the two crossings (a beam parallel to an axis gets +inf there; fmax drops a 0 * inf).
+            exits = np.fmax((self._extent[:, None] - centre) * inverse, -centre * inverse)
+            ranges = np.fmin(exits[:, 0], exits[:, 1])
+        else:
+            ranges = self._box_entry_or_exit(centre, direction)
+        for low, high in self._blocks:
+            # slab test: a beam from outside meets a block where it enters it (from inside, where it leaves)
+            t1, t2 = (low - centre) * inverse, (high - centre) * inverse
+            near, far = np.fmin(t1, t2), np.fmax(t1, t2)
+            near, far = np.maximum(near[:, 0], near[:, 1]), np.minimum(far[:, 0], far[:, 1])
+            t = np.where(near >= 0.0, near, far)
+            np.fmin(ranges, np.where((near <= far) & (far >= 0.0), t, _INF), out=ranges)
+        if self._loose:
+            # ray o + t d against wall a + u e, w = a - o: t = (w x e) / (d x e), u = (w x d) / (d x e)
+            dx, dy = direction[:, 0:1], direction[:, 1:2]                               # (N, 1, beams)
+            wx, wy = self._loose_ax - centre[:, 0], self._loose_ay - centre[:, 1]        # (N, walls)
+            ex, ey = self._loose_ex[:, None], self._loose_ey[:, None]
+            inverse = 1.0 / (dx * ey - dy * ex)                                        # (N, walls, beams)
+            t = (wx * self._loose_ey - wy * self._loose_ex)[:, :, None] * inverse
+            u = (wx[:, :, None] * dy - wy[:, :, None] * dx) * inverse
+            hit = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)     # parallel: u is inf or nan and fails
+            np.fmin(ranges, np.where(hit, t, _INF).min(axis=1), out=ranges)
+        np.minimum(ranges, self._max_range, out=ranges)
+        return ranges
 
-        A robot only subtends a few degrees, so only the beams inside its circumcircle's angular window
-        are tested against it; this keeps the cost near O(N^2 + hits) instead of O(N^2 * beams).
+    def _box_entry_or_exit(self, centre: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """The general slab test against the arena box, for centres on or outside its edge."""
+        step = np.where(np.abs(direction) < 1e-12, 1e-12, direction)
+        t1, t2 = -centre / step, (self._extent[:, None] - centre) / step
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        near, far = np.maximum(lo[:, 0], lo[:, 1]), np.minimum(hi[:, 0], hi[:, 1])
+        return np.where((near <= far) & (far >= 0.0), np.where(near >= 0.0, near, far), _INF)
+
+    def _add_robot_hits(self, ranges: np.ndarray, g: _Geometry) -> None:
+        """Lower ranges (in place) where beams hit other robots. Expects np.errstate to ignore x/0.
+
+        A robot only subtends a few degrees, so only the beams inside its circumcircle's angular window are
+        tested against it: every (viewer, target) window is padded to the widest one (repeating its last beam)
+        so that the slab tests of all of them run as one (pairs, width) array.
         """
-        viewer, target, beam = self._beam_candidates(frames)
-        # np.take on flat indices is several times faster than 2-D fancy indexing and ufunc.at
-        flat = viewer * ranges.shape[1] + beam
-        t = ray_box_hits(np.take(frames[:, :2], viewer, axis=0), np.take(directions.reshape(-1, 2), flat, axis=0),
-                         np.take(frames, target, axis=0), self.body_half_extents)
-        np.minimum.at(ranges.reshape(-1), flat, t)
+        n, beams, shifts = g.n, self._beams, len(self.window_shifts)
+        radius, inside = self.body_radius, g.overlap
+        distance, bearing = g.distance[:, :n], g.bearing[:, :n]
+        near = distance < self._max_range + radius
+        # (without overlap every other centre is outside the circumcircle, so radius / distance < 1)
+        half = np.arcsin(np.minimum(radius / distance, 1.0) if inside else radius / distance)
+        half = half * self._beams_per_radian + _WINDOW_MARGIN
+        centre = bearing * self._beams_per_radian - self._first_beam
+        if shifts > 1:
+            centre = centre[..., None] + self.window_shifts * self._beams_per_radian
+            half, near = half[..., None], near[..., None]
+        lo = np.maximum(np.ceil(centre - half), 0.0)
+        hi = np.minimum(np.floor(centre + half), beams - 1)
+        if inside:
+            # when inside, one window (the unshifted one) covers every beam and the others none
+            within = distance <= radius if shifts == 1 else (distance <= radius)[..., None]
+            lo = np.where(within, 0.0, lo)
+            hi = np.where(within, self._window_whole if shifts > 1 else beams - 1, hi)
+        flat = np.flatnonzero((hi >= lo) & near)
+        if not len(flat):
+            return
+        pair = flat // shifts if shifts > 1 else flat
+        lo = lo.ravel()[flat].astype(np.int64)
+        hi = hi.ravel()[flat].astype(np.int64)
+        width = int((hi - lo).max()) + 1
+        beam = np.minimum(lo[:, None] + self._arange[:width], hi[:, None])   # (pairs, width)
+        # each beam and the viewer's centre in the target's frame: a complex product each, [viewer, target]
+        turn = (g.heading[:, None] * g.unheading).ravel()[pair]
+        origin = (g.offset[:, :n] * g.unheading).ravel()[pair]          # minus the viewer in the target's frame
+        count = len(pair)
+        direction = (turn[:, None] * self._beam_complex[beam]).view(np.float64).reshape(count, width, 2)
+        origin = origin.view(np.float64).reshape(count, 1, 2)
+        t1 = (self._body_low + origin) / direction
+        t2 = (self._body_high + origin) / direction
+        lo_t, hi_t = np.fmin(t1, t2), np.fmax(t1, t2)
+        near_t = np.maximum(lo_t[..., 0], lo_t[..., 1])
+        far_t = np.minimum(hi_t[..., 0], hi_t[..., 1])
+        if inside:   # a beam from inside a rectangle meets it where it leaves
+            near_t = np.where(near_t >= 0.0, near_t, far_t)
+        t = np.where((near_t <= far_t) & (far_t >= 0.0), near_t, _INF)
+        viewer = pair // n
+        np.minimum.at(ranges.reshape(-1), (viewer[:, None] * beams + beam).ravel(), t.ravel())
 
-    def _beam_candidates(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(viewer, target, beam) triples whose beam may hit the target's rectangle within max_range."""
-        viewer, target = self._pairs(frames[:, :2], self.scenario.laser.max_range + self.body_radius)
-        offset = frames[target, :2] - frames[viewer, :2]
-        distance = np.hypot(offset[:, 0], offset[:, 1])
-        bearing = relative_bearing(frames[viewer], offset)
-        inside = distance <= self.body_radius
-        half_width = np.arcsin(np.minimum(self.body_radius / np.maximum(distance, 1e-12), 1.0))
-        beams, first = len(self.beam_angles), self.beam_angles[0]
-        step = (self.beam_angles[-1] - first) / (beams - 1) if beams > 1 else 1.0
-        centre = bearing[:, None] + self.window_shifts
-        lo = np.ceil((centre - half_width[:, None] - first) / step - _WINDOW_MARGIN)
-        hi = np.floor((centre + half_width[:, None] - first) / step + _WINDOW_MARGIN)
-        lo = np.where(inside[:, None], 0, np.maximum(lo, 0)).astype(np.int64)
-        # when inside, one window (the unshifted one) covers every beam and the others none
-        whole = np.where(self.window_shifts == 0.0, beams - 1, -1)
-        hi = np.where(inside[:, None], whole, np.minimum(hi, beams - 1)).astype(np.int64)
-        window, beam = expand_windows(lo.ravel(), np.maximum(hi - lo + 1, 0).ravel())
-        pair = window // len(self.window_shifts)
-        return np.take(viewer, pair), np.take(target, pair), beam
+    # -- beacon finder and colour blobs -------------------------------------------------------------
 
-    @staticmethod
-    def _pairs(centres: np.ndarray, max_distance: float) -> tuple[np.ndarray, np.ndarray]:
-        """Ordered (i, j), i != j, with centres closer than max_distance."""
-        offset = centres[None, :, :] - centres[:, None, :]
-        near = np.hypot(offset[..., 0], offset[..., 1]) < max_distance
-        np.fill_diagonal(near, False)
-        return np.nonzero(near)
+    def _sightings(self, g: _Geometry, with_beacons: bool):
+        """(beacons or None, blobs) per robot. Every sight line of both finders is checked in one pass."""
+        n = g.n
+        beacons = [[] for _ in range(n)] if with_beacons else None
+        blobs = [[] for _ in range(n)]
+        if n == 0:
+            return beacons, blobs
+        layout = self._layout(n)
+        reach = layout.both_range if with_beacons else layout.blob_range
+        flat = np.flatnonzero((g.distance < reach) & (np.abs(g.bearing) <= layout.half_fov))
+        if not len(flat):
+            return beacons, blobs
+        polar = g.polar.reshape(2, -1)[:, flat]
+        distance = polar[0]                                   # also the length of each sight line
+        blocked = self._sight_blocked(g, flat, distance, with_beacons)
+        columns, ids, id_range = layout.columns, self.beacon_ids, self._beacon_id_range
+        atan2, half_width, scale, pi = math.atan2, self._blob_half_width, self._image_width / self._blob_fov, math.pi
+        distances, bearings = polar.tolist()
+        for index, r, b, cut in zip(flat.tolist(), distances, bearings, blocked.tolist()):
+            if cut:
+                continue
+            if b == -pi:
+                b = pi
+            i, other = divmod(index, columns)
+            other -= n
+            if other < 0:     # another robot: (bearing, range, size in pixels)
+                blobs[i].append((b, r, max(2.0 * atan2(half_width, r) * scale, 1.0)))
+            else:             # a beacon: (id or -1, range, bearing)
+                beacons[i].append((float(ids[other]) if r <= id_range else -1.0, r, b))
+        return beacons, blobs
 
-    # -- line of sight ----------------------------------------------------------------------------
+    def _sight_blocked(self, g: _Geometry, pair: np.ndarray, length: np.ndarray, with_beacons: bool) -> np.ndarray:
+        """(M,) True where the sight line of each `pair` (a flat index into the geometry: from a robot to
+        another robot, or to a beacon) is cut by a block or a wall (for a beacon: more than the tolerance before
+        it), or by the rectangle of a robot other than the two it joins.
 
-    def sight_blocked(self, starts, ends, ignore_a, ignore_b, frames, wall_tolerance=0.0) -> np.ndarray:
-        """(M,) True where the segment start -> end crosses a wall or a robot other than ignore_a / ignore_b."""
-        offset = ends - starts
-        length = np.hypot(offset[:, 0], offset[:, 1])
-        directions = offset / np.maximum(length, 1e-12)[:, None]
-        wall_t = ray_hits(starts[:, None, :], directions[:, None, :], self.wall_segments).min(axis=-1, initial=np.inf)
-        blocked = wall_t < length - wall_tolerance
-        sight, robot = self._occluder_candidates(starts, directions, length, frames[:, :2], ignore_a, ignore_b)
-        t = ray_box_hits(starts[sight], directions[sight], frames[robot], self.body_half_extents)
-        blocked[sight[t < length[sight]]] = True
-        return blocked
-
-    def _occluder_candidates(self, starts, directions, length, centres, ignore_a, ignore_b):
-        """(sight line, robot) pairs where the robot's circumcircle may touch the sight line.
-
-        A capsule test (distance across the line, extent along it) is looser than the exact
-        circle-segment test but needs no square roots; the slab test sorts out the extras.
+        One slab test of every line against every occluder, in the occluder's own frame, in the line's
+        parameter: 0 at the start, 1 at the end.
         """
-        rx = centres[None, :, 0] - starts[:, None, 0]
-        ry = centres[None, :, 1] - starts[:, None, 1]
-        dx, dy = directions[:, None, 0], directions[:, None, 1]
-        radius = self.body_radius + 1e-9
-        along = rx * dx + ry * dy
-        near = np.abs(rx * dy - ry * dx) <= radius
-        near &= (along >= -radius) & (along <= length[:, None] + radius)
-        robots = np.arange(len(centres))
-        near &= (robots != ignore_a[:, None]) & (robots != ignore_b[:, None])
-        return np.nonzero(near)
-
-    # -- beacon finder ----------------------------------------------------------------------------
-
-    def beacon_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        finder = self.scenario.beacon_finder
-        n, k = len(frames), len(self.beacon_positions)
-        robot, beacon = np.divmod(np.arange(n * k), k)
-        centres = frames[:, :2]
-        offset = self.beacon_positions[beacon] - centres[robot]
-        distance = np.hypot(offset[:, 0], offset[:, 1])
-        bearing = relative_bearing(frames[robot], offset)
-        seen = (distance < finder.detect_range) & (np.abs(bearing) <= math.radians(finder.fov_deg) / 2.0)
-        robot, beacon, distance, bearing = robot[seen], beacon[seen], distance[seen], bearing[seen]
-        blocked = self.sight_blocked(centres[robot], self.beacon_positions[beacon], robot, robot,
-                                     frames, _WALL_TOLERANCE)
-        ids = np.where(distance <= finder.id_range, self.beacon_ids[beacon], -1.0)
-        keep = ~blocked
-        return self._per_robot(n, robot[keep], ids[keep], distance[keep], bearing[keep])
-
-    # -- colour blobs -----------------------------------------------------------------------------
-
-    def blob_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        finder, body = self.scenario.blob_finder, self.scenario.robot
-        fov = math.radians(finder.fov_deg)
-        centres = frames[:, :2]
-        viewer, target = self._pairs(centres, finder.max_range)
-        offset = centres[target] - centres[viewer]
-        distance = np.hypot(offset[:, 0], offset[:, 1])
-        bearing = relative_bearing(frames[viewer], offset)
-        seen = np.abs(bearing) <= fov / 2.0
-        viewer, target, distance, bearing = viewer[seen], target[seen], distance[seen], bearing[seen]
-        blocked = self.sight_blocked(centres[viewer], centres[target], viewer, target, frames)
-        angular_width = 2.0 * np.arctan2(body.width / 2.0, distance)
-        size = np.maximum(angular_width / fov * finder.image_width, 1.0)
-        keep = ~blocked
-        return self._per_robot(len(frames), viewer[keep], bearing[keep], distance[keep], size[keep])
-
-    @staticmethod
-    def _per_robot(n: int, owner: np.ndarray, *columns: np.ndarray) -> list[list[tuple[float, ...]]]:
-        readings: list[list[tuple[float, ...]]] = [[] for _ in range(n)]
-        for i, *values in zip(owner.tolist(), *(c.tolist() for c in columns)):
-            readings[i].append(tuple(values))
-        return readings
+        layout = self._layout(g.n)
+        inside = g.inside and (self._beacons_in_box or not with_beacons)
+        occluders = layout.occluders_inside if inside else layout.occluders_all
+        turns = occluders.turns
+        turns[occluders.static:] = g.unheading
+        centres = occluders.centres
+        centres[occluders.static:] = g.position
+        origin = (g.position[pair // layout.columns][:, None] - centres) * turns      # (lines, occluders) complex
+        step = g.offset.ravel()[pair][:, None] * turns
+        m, count = origin.shape
+        origin = origin.view(np.float64).reshape(m, count, 2)
+        step = step.view(np.float64).reshape(m, count, 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (occluders.low - origin) / step
+            t2 = (occluders.high - origin) / step
+        lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)      # a line along a wall's own line gets nan: no crossing
+        near = np.maximum(lo[..., 0], lo[..., 1])
+        far = np.minimum(hi[..., 0], hi[..., 1])
+        # where each line's crossing must come to count: 1 (its end), before a beacon by the tolerance,
+        # and -inf for the two robots it joins
+        reach = occluders.reach[pair]
+        if with_beacons:
+            reach[:, :occluders.static] = ((length - layout.tolerance[pair % layout.columns]) / length)[:, None]
+        # a line that starts inside a rectangle meets it where it leaves
+        hit = (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
+        return hit.any(axis=1)

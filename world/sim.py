@@ -83,21 +83,25 @@ class World:
     def step(self, commands: dict[str, wire.Command]) -> list[wire.ArrivalEvent]:
         """Advance one tick. A robot without a command this tick stands still."""
         ids = self.robot_ids
-        velocities = np.zeros((len(ids), 2))
-        for row, robot_id in enumerate(ids):
+        velocities = []
+        targets = self.targets
+        for robot_id in ids:
             command = commands.get(robot_id)
-            if command is not None:
-                velocities[row] = command.linear, command.angular
-                self.targets[robot_id] = command.target
+            if command is None:
+                velocities.append((0.0, 0.0))
+            else:
+                velocities.append((command.linear, command.angular))
+                targets[robot_id] = command.target
         clock = self.scenario.clock
         stalled = self.physics.step(ids, velocities, clock.dt, clock.physics_substeps)
         self.tick += 1
-        poses = self.physics.poses(ids)
+        poses = self.physics.poses(ids).tolist()
         self.arrivals = {}
         events = []
-        for row, robot_id in enumerate(ids):
-            self.stalled[robot_id] = bool(stalled[row])
-            arrival = self.referee.check(robot_id, poses[row, 0], poses[row, 1], self.targets[robot_id])
+        check = self.referee.check
+        for robot_id, (x, y, _), stall in zip(ids, poses, stalled):
+            self.stalled[robot_id] = stall
+            arrival = check(robot_id, x, y, targets[robot_id])
             if arrival is not None:
                 self.arrivals[robot_id] = arrival
                 events.append(wire.ArrivalEvent(self.stamp_ns, robot_id, arrival.target, arrival.circuit,
@@ -111,17 +115,17 @@ class World:
             return {}
         poses = self.physics.poses(ids)
         frame = self._sense(ids, poses)
-        odometry = self._odometry(poses)
+        odometry = self._odometry_poses(poses)
+        tick, stamp_ns, carrying, arrivals = self.tick, self.stamp_ns, self.referee.carrying, self.arrivals
+        ranges, beacons, blobs, stalled = frame.laser_ranges, frame.beacons, frame.blobs, self.stalled
         observations = {}
         for row, robot_id in enumerate(ids):
-            arrival = self.arrivals.get(robot_id)
+            arrival = arrivals.get(robot_id)
+            if arrival is not None:
+                arrival = (float(arrival.target), float(arrival.circuit), arrival.reward)
             observations[robot_id] = wire.Observation(
-                tick=self.tick, stamp_ns=self.stamp_ns, robot_id=robot_id,
-                pose=tuple(odometry[row].tolist()), laser_ranges=frame.laser_ranges[row],
-                beacons=tuple(frame.beacons[row]), blobs=tuple(frame.blobs[row]),
-                stalled=self.stalled[robot_id], carrying=self.referee.carrying[robot_id],
-                arrival=None if arrival is None else (float(arrival.target), float(arrival.circuit), arrival.reward),
-                final=final)
+                tick, stamp_ns, robot_id, odometry[row], ranges[row], tuple(beacons[row]), tuple(blobs[row]),
+                stalled[robot_id], carrying[robot_id], arrival, final)
         return observations
 
     def _sense(self, ids: list[str], poses: np.ndarray) -> SensorFrame:
@@ -138,11 +142,17 @@ class World:
         return SensorFrame(last.laser_ranges, last.beacons, frame.blobs)
 
     def _odometry(self, poses: np.ndarray) -> np.ndarray:
+        return np.array(self._odometry_poses(poses)).reshape(-1, 3)
+
+    def _odometry_poses(self, poses: np.ndarray) -> list[tuple[float, float, float]]:
+        """Noisy (x, y, heading) per robot. One draw of standard normals serves the x, y noise of every robot and
+        then the heading noise of every robot: the same numbers, in the same order, as two normal() calls."""
         noise = self.scenario.odometry
-        odometry = poses.copy()
-        odometry[:, :2] += self.rng.normal(0.0, noise.noise_std, (len(poses), 2))
-        odometry[:, 2] += self.rng.normal(0.0, noise.heading_noise_std, len(poses))
-        return odometry
+        n = len(poses)
+        z = self.rng.standard_normal(3 * n).tolist()
+        std, heading_std = noise.noise_std, noise.heading_noise_std
+        return [(x + z[2 * row] * std, y + z[2 * row + 1] * std, theta + z[2 * n + row] * heading_std)
+                for row, (x, y, theta) in enumerate(poses.tolist())]
 
     def state(self) -> wire.WorldState:
         poses = self.physics.poses(self.robot_ids)

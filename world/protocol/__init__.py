@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, fields
+import threading
+from dataclasses import MISSING, dataclass, fields
 from typing import Any, ClassVar
 
 import msgpack
@@ -226,8 +227,29 @@ def message(cls):
     missing = {f.name for f in fields(cls)} ^ set(cls.CHECKS)
     assert not missing, f"{cls.__name__}: checks and fields differ: {missing}"
     cls.CHECKS = {f.name: cls.CHECKS[f.name] for f in fields(cls)}   # encode writes fields in this order
+    _fill_in_one_step(cls)
     _REGISTRY[cls.__name__] = cls
     return cls
+
+
+def _fill_in_one_step(cls) -> None:
+    """Give a frozen dataclass without defaults an __init__ that sets all fields at once.
+
+    The generated frozen __init__ calls object.__setattr__ once per field; this one stores the same field values,
+    in the same order, in one step: a message of every tick is built about twice as fast.
+    """
+    if any(f.default is not MISSING or f.default_factory is not MISSING or not f.init for f in fields(cls)) \
+            or "__post_init__" in vars(cls):
+        return
+    names = [f.name for f in fields(cls)]
+    values = ", ".join(f"{name!r}: {name}" for name in names)
+    namespace = {"_object_setattr": object.__setattr__}
+    exec(f"def __init__(self, {', '.join(names)}):\n    _object_setattr(self, '__dict__', {{{values}}})\n",
+         namespace)
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__annotations__ = dict(getattr(cls.__init__, "__annotations__", {}))
+    cls.__init__ = init
 
 
 @message
@@ -385,14 +407,62 @@ def _wire_value(value: Any) -> Any:
     return value
 
 
-def encode(msg: Any) -> bytes:
-    cls = type(msg)
-    if _REGISTRY.get(cls.__name__) is not cls:
-        raise TypeError(f"not a protocol message: {cls.__name__}")
+# ---------------------------------------------------------------- codec
+# The general encode and decode below define the format and every check. Observations and commands, the messages
+# of every tick, also get fast paths built from the same field lists: they give the same bytes and the same
+# objects, and hand anything they are not sure of to the general path, so its answers and errors stay the rule.
+
+_packers = threading.local()
+
+
+def _pack(body: dict) -> bytes:
+    """msgpack.packb(body, use_bin_type=True) with a Packer kept per thread."""
+    try:
+        packer = _packers.packer
+    except AttributeError:
+        packer = _packers.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack(body)
+
+
+def _encode_general(msg: Any, cls: type) -> bytes:
     body = {"v": PROTOCOL_VERSION, "type": cls.__name__}
     for name in cls.CHECKS:   # field order, cached on the class
         body[name] = _wire_value(getattr(msg, name))
-    return msgpack.packb(body, use_bin_type=True)
+    return _pack(body)
+
+
+def _make_encoder(cls: type):
+    """encode for one class as straight-line code: a dict display in field order, float32 fields converted.
+
+    Any other field holding an array makes msgpack raise TypeError, and encode then takes the general path.
+    """
+    names = list(cls.CHECKS)
+    arrays = [name for name in names if cls.CHECKS[name] is _float32_array]
+    lines = [f"def encode_{cls.__name__}(msg):"]
+    for name in arrays:
+        lines += [f"    {name} = msg.{name}",
+                  f"    if isinstance({name}, _ndarray):",
+                  f"        {name} = {name}.astype('<f4', copy=False).tobytes()"]
+    items = [f"'v': {PROTOCOL_VERSION!r}", f"'type': {cls.__name__!r}"]
+    items += [f"{name!r}: {name if name in arrays else 'msg.' + name}" for name in names]
+    lines.append(f"    return _pack({{{', '.join(items)}}})")
+    namespace = {"_pack": _pack, "_ndarray": np.ndarray}
+    exec("\n".join(lines), namespace)   # names are the class's own field identifiers
+    return namespace[f"encode_{cls.__name__}"]
+
+
+_ENCODERS: dict[type, Any] = {cls: _make_encoder(cls) for cls in _REGISTRY.values()}
+
+
+def encode(msg: Any) -> bytes:
+    cls = type(msg)
+    encoder = _ENCODERS.get(cls)
+    if encoder is None or _REGISTRY.get(cls.__name__) is not cls:
+        raise TypeError(f"not a protocol message: {cls.__name__}")
+    try:
+        return encoder(msg)
+    except TypeError:
+        return _encode_general(msg, cls)
 
 
 def _unpack(payload: bytes | bytearray | memoryview) -> tuple[type, dict]:
@@ -422,9 +492,28 @@ def peek(payload: bytes | bytearray | memoryview) -> tuple[type, int | None]:
 
 def decode(payload: bytes | bytearray | memoryview, expected: type | None = None) -> Any:
     """Decode and validate one message; raises ProtocolError on anything malformed."""
-    cls, body = _unpack(payload)
+    # _unpack, written out: this runs for every observation and command
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(f"payload of {len(payload)} bytes is too large")
+    try:
+        body = _unpackb(payload if payload.__class__ is bytes else bytes(payload), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise ProtocolError(f"not msgpack: {exc}") from None
+    if not isinstance(body, dict):
+        raise ProtocolError("message is not a map")
+    version, name = body.get("v"), body.get("type")
+    if type(version) is not int or version != PROTOCOL_VERSION:
+        raise ProtocolError(f"protocol version {version!r}, expected {PROTOCOL_VERSION}")
+    cls = _REGISTRY.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise ProtocolError(f"unknown message type {name!r}")
     if expected is not None and cls is not expected:
         raise ProtocolError(f"expected {expected.__name__}, got {cls.__name__}")
+    fast = _FAST_DECODERS.get(cls)
+    if fast is not None:
+        msg = fast(body)
+        if msg is not None:
+            return msg
     values = {}
     for name, check in cls.CHECKS.items():
         if name not in body:
@@ -434,6 +523,125 @@ def decode(payload: bytes | bytearray | memoryview, expected: type | None = None
         except ProtocolError as exc:
             raise ProtocolError(f"{cls.__name__}.{name}: {exc}") from None
     return cls(**values)
+
+
+_unpackb = msgpack.unpackb
+
+
+# Fast decoders: exact-class and range tests written out for the common well-formed case. They return None, never
+# raise, for anything else (a missing field, an int where a float usually is, a bad value): decode then runs the
+# general checks, which accept the odd-but-valid input or raise the proper error.
+_INT_LIMIT = 1 << 62
+_known_ids: set[str] = set()
+
+
+def _new(cls: type, values: dict) -> Any:
+    """An instance of a frozen message dataclass holding values (in field order), without running __init__."""
+    msg = object.__new__(cls)
+    object.__setattr__(msg, "__dict__", values)
+    return msg
+
+
+def _fast_robot_id(value: Any) -> bool:
+    if value.__class__ is not str:
+        return False
+    if value in _known_ids:
+        return True
+    if not valid_robot_id(value):
+        return False
+    if len(_known_ids) < 4096:
+        _known_ids.add(value)
+    return True
+
+
+def _fast_rows3(rows: Any, limit: float = 1e9) -> tuple | None:
+    """_rows(3) for lists of 3-float lists, else None."""
+    if rows.__class__ is not list or len(rows) > 1024:
+        return None
+    out = []
+    for row in rows:
+        if row.__class__ is not list or len(row) != 3:
+            return None
+        a, b, c = row
+        if a.__class__ is not float or b.__class__ is not float or c.__class__ is not float \
+                or not (-limit <= a <= limit and -limit <= b <= limit and -limit <= c <= limit):
+            return None
+        out.append((a, b, c))
+    return tuple(out)
+
+
+def _fast_floats3(value: Any, limit: float = 1e9) -> tuple | None:
+    if value.__class__ is not list or len(value) != 3:
+        return None
+    a, b, c = value
+    if a.__class__ is not float or b.__class__ is not float or c.__class__ is not float \
+            or not (-limit <= a <= limit and -limit <= b <= limit and -limit <= c <= limit):
+        return None
+    return (a, b, c)
+
+
+def _fast_observation(body: dict) -> Observation | None:
+    try:
+        tick, stamp_ns, robot_id = body["tick"], body["stamp_ns"], body["robot_id"]
+        laser, stalled, carrying, final = body["laser_ranges"], body["stalled"], body["carrying"], body["final"]
+        pose, beacons, blobs, arrival = body["pose"], body["beacons"], body["blobs"], body["arrival"]
+    except KeyError:
+        return None
+    if tick.__class__ is not int or stamp_ns.__class__ is not int \
+            or not (-_INT_LIMIT <= tick <= _INT_LIMIT and -_INT_LIMIT <= stamp_ns <= _INT_LIMIT) \
+            or stalled.__class__ is not bool or carrying.__class__ is not bool or final.__class__ is not bool \
+            or laser.__class__ is not bytes or len(laser) & 3 or len(laser) > 64 * 1024 \
+            or pose.__class__ is not list or len(pose) != 3 \
+            or not (robot_id.__class__ is str and (robot_id in _known_ids or _fast_robot_id(robot_id))):
+        return None
+    x, y, heading = pose
+    if x.__class__ is not float or y.__class__ is not float or heading.__class__ is not float \
+            or not (-1e9 <= x <= 1e9 and -1e9 <= y <= 1e9 and -1e9 <= heading <= 1e9):
+        return None
+    beacons = () if beacons.__class__ is list and not beacons else _fast_rows3(beacons)
+    blobs = () if blobs.__class__ is list and not blobs else _fast_rows3(blobs)
+    if beacons is None or blobs is None:
+        return None
+    if arrival is not None:
+        arrival = _fast_floats3(arrival)
+        if arrival is None:
+            return None
+    ranges = _frombuffer(laser, _FLOAT32_LE)
+    if b"\x00" in _isfinite_array(ranges).tobytes():   # a non-finite value: the general path says which error
+        return None
+    msg = _object_new(Observation)
+    _object_setattr(msg, "__dict__", {
+        "tick": tick, "stamp_ns": stamp_ns, "robot_id": robot_id, "pose": (x, y, heading), "laser_ranges": ranges,
+        "beacons": beacons, "blobs": blobs, "stalled": stalled, "carrying": carrying, "arrival": arrival,
+        "final": final})
+    return msg
+
+
+_frombuffer, _isfinite_array, _FLOAT32_LE = np.frombuffer, np.isfinite, np.dtype("<f4")
+_object_new, _object_setattr = object.__new__, object.__setattr__
+
+
+def _fast_command(body: dict) -> Command | None:
+    try:
+        tick, stamp_ns, robot_id = body["tick"], body["stamp_ns"], body["robot_id"]
+        linear, angular, target, behaviour = body["linear"], body["angular"], body["target"], body["behaviour"]
+    except KeyError:
+        return None
+    if tick.__class__ is not int or stamp_ns.__class__ is not int or target.__class__ is not int \
+            or not (-_INT_LIMIT <= tick <= _INT_LIMIT and -_INT_LIMIT <= stamp_ns <= _INT_LIMIT
+                    and -_INT_LIMIT <= target <= _INT_LIMIT) \
+            or linear.__class__ is not float or angular.__class__ is not float \
+            or not (-MAX_SPEED_ABS <= linear <= MAX_SPEED_ABS and -MAX_SPEED_ABS <= angular <= MAX_SPEED_ABS) \
+            or behaviour.__class__ is not str or len(behaviour) > 256 \
+            or not (robot_id.__class__ is str and (robot_id in _known_ids or _fast_robot_id(robot_id))):
+        return None
+    msg = _object_new(Command)
+    _object_setattr(msg, "__dict__", {"tick": tick, "stamp_ns": stamp_ns, "robot_id": robot_id, "linear": linear,
+                                      "angular": angular, "target": target, "behaviour": behaviour})
+    return msg
+
+
+_FAST_DECODERS: dict[type, Any] = {Observation: _fast_observation, Command: _fast_command}
 
 
 def message_types() -> dict[str, type]:
