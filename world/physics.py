@@ -48,6 +48,7 @@ class Physics:
         self._fast = _chipmunk is not None and hasattr(self.space, "_space")
         self._cached_ids: list[str] | None = None   # the ids whose poses _cached_poses holds, in order
         self._cached_poses: np.ndarray | None = None
+        self._handles: list = []                      # their bodies' Chipmunk handles (fast path)
 
     def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
         body_cfg = self.scenario.robot
@@ -71,8 +72,10 @@ class Physics:
         """(N, 3) x, y, heading in robot_ids order. Read-only: the same array serves until the next step."""
         if self._cached_ids is not None and self._cached_ids == robot_ids:
             return self._cached_poses
-        poses = self._read([self.bodies[r] for r in robot_ids])
+        bodies = [self.bodies[r] for r in robot_ids]
+        poses = self._read(bodies)
         self._cached_ids, self._cached_poses = list(robot_ids), poses
+        self._handles = [body._body for body in bodies] if self._fast else []
         return poses
 
     def _read(self, bodies: list[pymunk.Body]) -> np.ndarray:
@@ -102,7 +105,7 @@ class Physics:
         limits = self.scenario.robot
         max_speed, max_turn = limits.max_speed, limits.max_turn_rate
         rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
-        before = self.poses(robot_ids)
+        before = self.poses(robot_ids)     # also makes _handles the bodies' Chipmunk handles in robot_ids order
         bodies = [self.bodies[r] for r in robot_ids]
         cos, sin = math.cos, math.sin
         sub_dt = dt / substeps
@@ -111,14 +114,14 @@ class Physics:
         if self._fast:
             set_velocity, set_spin = _chipmunk.cpBodySetVelocity, _chipmunk.cpBodySetAngularVelocity
             # Wheel speeds are set once a tick; contacts act at every substep.
-            for body, (v, w), heading in zip(bodies, rows, before[:, 2].tolist()):
+            handles = self._handles
+            for handle, (v, w), heading in zip(handles, rows, before[:, 2].tolist()):
                 v, w = float(v), float(w)
                 if not -max_speed <= v <= max_speed:
                     v = _clamp(v, max_speed)
                 if not -max_turn <= w <= max_turn:
                     w = _clamp(w, max_turn)
                 linear.append(v)
-                handle = body._body
                 set_velocity(handle, (v * cos(heading), v * sin(heading)))
                 set_spin(handle, w)
             # Space.step's own bookkeeping is for bodies just added or removed and for callbacks (none here)
@@ -131,8 +134,7 @@ class Physics:
                     step(handle, sub_dt)
             get_position, get_angle = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetAngle
             poses = []
-            for body in bodies:
-                handle = body._body
+            for handle in handles:
                 p, angle = get_position(handle), get_angle(handle)
                 if angle > math.pi or angle < -math.pi:
                     # math.remainder leaves angles in [-pi, pi] as they are: only the others are written back
@@ -152,7 +154,7 @@ class Physics:
             poses = [v for body in bodies for v in (*body.position, body.angle)]
         after = np.fromiter(poses, dtype=np.float64, count=len(poses)).reshape(len(bodies), 3)
         after.flags.writeable = False
-        self._cached_ids, self._cached_poses = list(robot_ids), after
+        self._cached_poses = after        # same robots, same order: _cached_ids and _handles stay
         shift = after[:, :2] - before[:, :2]
         moved = np.hypot(shift[:, 0], shift[:, 1]).tolist()
         return [abs(v) > _MIN_STALL_SPEED and m < _STALL_FRACTION * abs(v) * dt for v, m in zip(linear, moved)]

@@ -26,6 +26,12 @@ _WINDOW_MARGIN = 1e-6     # beam-index slack so the angular cull never drops a g
 _INF = math.inf
 
 
+def _quiet():
+    """Floating-point state for the sensor arithmetic: x / 0 and 0 / 0 are expected (rays parallel to an axis
+    give inf, or nan that the comparisons reject) and must not warn."""
+    return np.errstate(divide="ignore", invalid="ignore")
+
+
 @dataclass
 class SensorFrame:
     laser_ranges: np.ndarray                          # (N, beams) float32, metres
@@ -97,9 +103,10 @@ class _Geometry:
         self.distance += layout.self_inf                             # a robot never sees itself
         np.arctan2(local.imag, local.real, out=self.bearing)      # in [-pi, pi]; -pi is reported as pi
         # a centre inside another robot's circumcircle happens only when bodies overlap (never in the physics)
-        self.overlap = n > 1 and float(self.distance[:, :n].min()) <= model.body_radius
+        self.overlap = n > 1 and float(np.minimum.reduce(self.distance[:, :n], axis=None)) <= model.body_radius
         # every centre strictly inside the arena box (the physics keeps them there)
-        self.inside = n == 0 or (float(self.xy.min()) > 0.0 and float((model._extent - self.xy).min()) > 0.0)
+        width, height = model._width, model._height
+        self.inside = all(0.0 < x < width and 0.0 < y < height for x, y in self.xy.tolist())
 
 
 class _Occluders:
@@ -142,7 +149,10 @@ class _Layout:
 
 
 class SensorModel:
-    """The scenario's sensors, with everything that does not depend on the poses computed once."""
+    """The scenario's sensors, with everything that does not depend on the poses computed once.
+
+    One instance serves one thread: it keeps per-robot-count scratch buffers between calls.
+    """
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -170,6 +180,7 @@ class SensorModel:
         self._max_range = float(laser.max_range)
         self._noise_std = float(laser.noise_std)
         self._extent = np.array([arena.width, arena.height])
+        self._width, self._height = float(arena.width), float(arena.height)
         ux, uy = self.beam_directions[:, 0], self.beam_directions[:, 1]
         self._ux, self._uy = ux.copy(), uy.copy()
         self._beam_complex = ux + 1j * uy
@@ -256,9 +267,10 @@ class SensorModel:
         beacon finder it drives run slower than the camera.
         """
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-        geometry = _Geometry(self, poses)
-        ranges = self._laser(geometry, rng) if laser else None
-        beacons, blobs = self._sightings(geometry, laser)
+        with _quiet():   # rays parallel to an axis divide by zero: inf, or nan that the tests drop
+            geometry = _Geometry(self, poses)
+            ranges = self._laser(geometry, rng) if laser else None
+            beacons, blobs = self._sightings(geometry, laser)
         return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)
 
     @staticmethod
@@ -267,13 +279,16 @@ class SensorModel:
 
     def laser_ranges(self, frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """The laser alone, from (N, 4) robot_frames."""
-        return self._laser(_Geometry(self, self._poses_of(frames)), rng)
+        with _quiet():
+            return self._laser(_Geometry(self, self._poses_of(frames)), rng)
 
     def beacon_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        return self._sightings(_Geometry(self, self._poses_of(frames)), True)[0]
+        with _quiet():
+            return self._sightings(_Geometry(self, self._poses_of(frames)), True)[0]
 
     def blob_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        return self._sightings(_Geometry(self, self._poses_of(frames)), False)[1]
+        with _quiet():
+            return self._sightings(_Geometry(self, self._poses_of(frames)), False)[1]
 
     # -- laser ------------------------------------------------------------------------------------
 
@@ -284,24 +299,21 @@ class SensorModel:
         return np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
 
     def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ranges = self._wall_ranges(g) if g.n else np.empty((0, self._beams))
-            if g.n > 1:
-                self._add_robot_hits(ranges, g)
+        ranges = self._wall_ranges(g) if g.n else np.empty((0, self._beams))
+        if g.n > 1:
+            self._add_robot_hits(ranges, g)
         if self._noise_std > 0.0:
-            # the numbers of rng.normal(0.0, noise_std, shape): the same draws, scaled the same way
-            noise = rng.standard_normal(ranges.shape)
-            noise *= self._noise_std
-            ranges += noise
+            ranges += rng.normal(0.0, self._noise_std, ranges.shape)
             np.maximum(ranges, 0.0, out=ranges)     # np.clip(ranges, 0, max_range), then float32, in two calls
         return np.minimum(ranges, self._max_range, out=np.empty(ranges.shape, dtype=np.float32))
 
     def _wall_ranges(self, g: _Geometry) -> np.ndarray:
-        """(N, beams) distance to the nearest wall, at most max_range. Expects np.errstate to ignore x/0."""
+        """(N, beams) distance to the nearest wall, at most max_range."""
         n, beams = g.n, self._beams
         # every beam in the world frame, one complex product; [:, 0] is dx, [:, 1] dy
-        direction = g.heading[:, None] * self._beam_complex
-        direction = np.stack([direction.real, direction.imag], axis=1)       # (N, 2, beams)
+        product = g.heading[:, None] * self._beam_complex
+        direction = np.empty((n, 2, beams))                                   # (N, 2, beams)
+        direction[:, 0], direction[:, 1] = product.real, product.imag
         centre = g.xy[:, :, None]
         inverse = 1.0 / direction
         if g.inside:
@@ -327,7 +339,7 @@ class SensorModel:
             t = (wx * self._loose_ey - wy * self._loose_ex)[:, :, None] * inverse
             u = (wx[:, :, None] * dy - wy[:, :, None] * dx) * inverse
             hit = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)     # parallel: u is inf or nan and fails
-            np.fmin(ranges, np.where(hit, t, _INF).min(axis=1), out=ranges)
+            np.fmin(ranges, np.minimum.reduce(np.where(hit, t, _INF), axis=1), out=ranges)
         np.minimum(ranges, self._max_range, out=ranges)
         return ranges
 
@@ -340,7 +352,7 @@ class SensorModel:
         return np.where((near <= far) & (far >= 0.0), np.where(near >= 0.0, near, far), _INF)
 
     def _add_robot_hits(self, ranges: np.ndarray, g: _Geometry) -> None:
-        """Lower ranges (in place) where beams hit other robots. Expects np.errstate to ignore x/0.
+        """Lower ranges (in place) where beams hit other robots.
 
         A robot only subtends a few degrees, so only the beams inside its circumcircle's angular window are
         tested against it: every (viewer, target) window is padded to the widest one (repeating its last beam)
@@ -364,13 +376,13 @@ class SensorModel:
             within = distance <= radius if shifts == 1 else (distance <= radius)[..., None]
             lo = np.where(within, 0.0, lo)
             hi = np.where(within, self._window_whole if shifts > 1 else beams - 1, hi)
-        flat = np.flatnonzero((hi >= lo) & near)
+        flat = ((hi >= lo) & near).ravel().nonzero()[0]
         if not len(flat):
             return
         pair = flat // shifts if shifts > 1 else flat
         lo = lo.ravel()[flat].astype(np.int64)
         hi = hi.ravel()[flat].astype(np.int64)
-        width = int((hi - lo).max()) + 1
+        width = int(np.maximum.reduce(hi - lo)) + 1
         beam = np.minimum(lo[:, None] + self._arange[:width], hi[:, None])   # (pairs, width)
         # each beam and the viewer's centre in the target's frame: a complex product each, [viewer, target]
         turn = (g.heading[:, None] * g.unheading).ravel()[pair]
@@ -400,7 +412,7 @@ class SensorModel:
             return beacons, blobs
         layout = self._layout(n)
         reach = layout.both_range if with_beacons else layout.blob_range
-        flat = np.flatnonzero((g.distance < reach) & (np.abs(g.bearing) <= layout.half_fov))
+        flat = ((g.distance < reach) & (np.abs(g.bearing) <= layout.half_fov)).ravel().nonzero()[0]
         if not len(flat):
             return beacons, blobs
         polar = g.polar.reshape(2, -1)[:, flat]
@@ -442,9 +454,8 @@ class SensorModel:
         m, count = origin.shape
         origin = origin.view(np.float64).reshape(m, count, 2)
         step = step.view(np.float64).reshape(m, count, 2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (occluders.low - origin) / step
-            t2 = (occluders.high - origin) / step
+        t1 = (occluders.low - origin) / step
+        t2 = (occluders.high - origin) / step
         lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)      # a line along a wall's own line gets nan: no crossing
         near = np.maximum(lo[..., 0], lo[..., 1])
         far = np.minimum(hi[..., 0], hi[..., 1])
@@ -455,4 +466,4 @@ class SensorModel:
             reach[:, :occluders.static] = ((length - layout.tolerance[pair % layout.columns]) / length)[:, None]
         # a line that starts inside a rectangle meets it where it leaves
         hit = (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
-        return hit.any(axis=1)
+        return np.logical_or.reduce(hit, axis=1)

@@ -535,13 +535,6 @@ _INT_LIMIT = 1 << 62
 _known_ids: set[str] = set()
 
 
-def _new(cls: type, values: dict) -> Any:
-    """An instance of a frozen message dataclass holding values (in field order), without running __init__."""
-    msg = object.__new__(cls)
-    object.__setattr__(msg, "__dict__", values)
-    return msg
-
-
 def _fast_robot_id(value: Any) -> bool:
     if value.__class__ is not str:
         return False
