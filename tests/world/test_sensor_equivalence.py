@@ -88,7 +88,7 @@ def test_a_run_of_the_paper_arena_matches_the_reference():
 
 def test_the_paper_block_is_found_as_one_rectangle():
     rectangles, rest = axis_rectangles(Scenario().arena.walls)
-    assert rectangles == [(1.5, 1.8, 10.5, 6.2)] and rest == []
+    assert rectangles == [(1.5, 1.7, 10.5, 6.3)] and rest == []
 
 
 def test_rectangles_in_any_wall_order_and_direction_and_loose_walls_kept():

@@ -115,21 +115,22 @@ class Clock:
 @dataclass(frozen=True)
 class Scenario:
     name: str = "paper"
-    # Each circuit runs along a 1.8 m corridor on either side of a solid block; the corridors meet at both
+    # Each circuit runs along a 1.7 m corridor on either side of a solid block; the corridors meet at both
+    # 1.7 m rather than 1.8: with 1.8 the Eq. 3 margin s(2,3) - s(1,4) was only about 0.2 (docs/calibration.md).
     # ends, so robots can cross between circuits but every way runs through a corridor. Robots on one
     # circuit must get past each other there, so interference grows with their number.
     arena: Arena = field(default_factory=lambda: Arena(walls=(
-        (1.5, 6.2, 10.5, 6.2), (10.5, 6.2, 10.5, 1.8), (10.5, 1.8, 1.5, 1.8), (1.5, 1.8, 1.5, 6.2))))
+        (1.5, 6.3, 10.5, 6.3), (10.5, 6.3, 10.5, 1.7), (10.5, 1.7, 1.5, 1.7), (1.5, 1.7, 1.5, 6.3))))
     beacons: tuple[Beacon, ...] = (
-        Beacon(0, 1, SOURCE, 0.0, 7.1), Beacon(1, 1, SINK, 12.0, 7.1),
-        Beacon(2, 2, SOURCE, 0.0, 0.9), Beacon(3, 2, SINK, 12.0, 0.9),
+        Beacon(0, 1, SOURCE, 0.0, 7.15), Beacon(1, 1, SINK, 12.0, 7.15),
+        Beacon(2, 2, SOURCE, 0.0, 0.85), Beacon(3, 2, SINK, 12.0, 0.85),
     )
     # The first six at the ends, between the circuits, so no robot starts nearer to one circuit.
     start_poses: tuple[Pose, ...] = (
         Pose(0.75, 2.6, math.pi / 2), Pose(11.25, 2.6, math.pi / 2), Pose(0.75, 4.0, math.pi / 2),
         Pose(11.25, 4.0, math.pi / 2), Pose(0.75, 5.4, math.pi / 2), Pose(11.25, 5.4, math.pi / 2),
-        Pose(4.0, 7.1, 0.0), Pose(4.0, 0.9, 0.0), Pose(6.0, 7.1, 0.0), Pose(6.0, 0.9, 0.0),
-        Pose(8.0, 7.1, 0.0), Pose(8.0, 0.9, 0.0),
+        Pose(4.0, 7.15, 0.0), Pose(4.0, 0.85, 0.0), Pose(6.0, 7.15, 0.0), Pose(6.0, 0.85, 0.0),
+        Pose(8.0, 7.15, 0.0), Pose(8.0, 0.85, 0.0),
     )
     robot: RobotBody = field(default_factory=RobotBody)
     laser: Laser = field(default_factory=Laser)
