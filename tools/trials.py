@@ -18,12 +18,14 @@ returned as {"spec", "error"} entries, never dropped.
 """
 from __future__ import annotations
 
+import ctypes
 import gzip
 import json
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 import zlib
@@ -396,6 +398,21 @@ def _failure(spec: TrialSpec, text: str) -> dict:
 
 def _worker_init() -> None:
     os.environ.setdefault("MPLBACKEND", "Agg")
+    # Ctrl-C reaches the whole process group: the parent alone decides, and terminates the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGTERM this worker when the batch process dies, so a killed batch leaves no orphans."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):   # not Linux: orphans finish their trial and exit
+        pass
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def finished_result(spec: TrialSpec) -> dict | None:
@@ -455,6 +472,20 @@ def run_trials(specs: list[TrialSpec], jobs: int | None = None, desc: str = "tri
 
 
 def _run_pool(specs, todo, jobs, done) -> None:
+    # SIGTERM stops a batch like Ctrl-C does: finished trials stay, running ones are terminated.
+    previous = signal.signal(signal.SIGTERM, _interrupt) if _in_main_thread() else None
+    try:
+        _run_in_pool(specs, todo, jobs, done)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _run_in_pool(specs, todo, jobs, done) -> None:
     executor = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=get_context("spawn"),
                                    initializer=_worker_init)
     futures = {executor.submit(_run_one, specs[i]): i for i in todo}

@@ -2,6 +2,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -94,3 +98,40 @@ def test_bad_specs_are_refused():
         tiny(Path("x"), controller="static")          # no circuits
     with pytest.raises(ValueError):
         tiny(Path("x"), stable_start=60.0)
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found |= {int(c) for c in (task / "children").read_text().split()}
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signalled_batch_leaves_no_worker_running_and_can_resume(tmp_path, sig):
+    out = tmp_path / "exp"
+    command = [sys.executable, "-m", "tools", "experiment", "initial", "--trials", "2", "--jobs", "2",
+               "--time-scale", "0.02", "--out", str(out)]
+    batch = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    workers: set[int] = set()
+    while len(workers) < 2 and time.monotonic() < deadline:
+        workers = {c for c in _children(batch.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()}
+        time.sleep(0.2)
+    assert len(workers) == 2, "the pool never started its two workers"
+    batch.send_signal(sig)
+    batch.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers)
+    resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert len(list(out.glob("initial/*/trial-*/result.json"))) == 4
