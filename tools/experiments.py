@@ -74,6 +74,17 @@ def time_scale(text: str) -> float:
     return value
 
 
+def hours_to_scale(text: str) -> float:
+    try:
+        hours = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected simulated hours, got {text!r}") from None
+    longest = 10 * PHASES["initial"].hours
+    if not 0 < hours <= longest:
+        raise argparse.ArgumentTypeError(f"must be in (0, {longest:g}] simulated hours, got {text}")
+    return hours / PHASES["initial"].hours
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=NAMES, metavar="NAME",
                         help="initial (6.1), vacancy (6.2), no-vacancy (6.3), swap (6.4), all (the four in "
@@ -87,7 +98,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "trial index (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=Path("experiments"),
                         help="directory for trials, figures and report.md (default: %(default)s)")
-    parser.add_argument("--time-scale", type=time_scale, default=1.0, metavar="F",
+    scale = parser.add_mutually_exclusive_group()
+    scale.add_argument("--hours", type=hours_to_scale, dest="time_scale", metavar="H", default=argparse.SUPPRESS,
+                       help="the initial experiment's trial length in simulated hours (the paper's: 5); every "
+                            "other duration scales with it, e.g. --hours 1 is --time-scale 0.2")
+    scale.add_argument("--time-scale", type=time_scale, default=1.0, metavar="F",
                         help="multiply every duration, convergence period and bin width by F; a number or "
                              + ", ".join(f"{k} (={v:g})" for k, v in TIME_SCALES.items())
                              + ". The paper's durations (F=1): initial 5 h (convergence 1.25 h), vacancy and "

@@ -1,6 +1,7 @@
 """`vchain experiment` end to end at a tiny time scale, and its usage errors (one line, exit status 2)."""
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import subprocess
@@ -9,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from tools.experiments import choose_removal, durations, PHASES
+from tools.experiments import PHASES, add_arguments, choose_removal, durations
 
 
 def vchain(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
@@ -93,6 +94,8 @@ def test_vacancy_without_initials_q_tables_exits_2(tmp_path):
     (["experiment", "frobnicate"], "invalid choice"),
     (["experiment", "initial", "--trials", "0"], "must be at least 1"),
     (["experiment", "initial", "--time-scale", "huge"], "expected a number"),
+    (["experiment", "initial", "--hours", "0"], "simulated hours"),
+    (["experiment", "initial", "--hours", "1", "--time-scale", "2"], "not allowed with"),
 ])
 def test_bad_arguments_exit_2(args, fragment):
     one_line_error(vchain(*args), fragment)
@@ -123,6 +126,15 @@ def test_removal_prefers_dedicated_robots_and_falls_back_to_the_strongest_prefer
     none_high = result({"r0": 2, "r1": 2}, {"r0": (3.0, 5.0), "r1": (4.5, 5.0)})
     robot, why = choose_removal(none_high, "high", rng)
     assert robot == "r1" and "no robot was dedicated" in why
+
+
+def test_hours_sets_the_initial_trial_length_and_scales_the_rest():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["initial", "--hours", "1"])
+    assert durations(PHASES["initial"], args.time_scale)["sim_seconds"] == pytest.approx(3600.0)
+    assert durations(PHASES["vacancy"], args.time_scale)["sim_seconds"] == pytest.approx(1.5 * 3600)
+    assert parser.parse_args(["initial"]).time_scale == 1.0
 
 
 def test_time_scale_scales_every_period():
