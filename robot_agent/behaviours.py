@@ -180,6 +180,8 @@ def _crosses(a: tuple[float, float], b: tuple[float, float], wall) -> bool:
 
 
 _ROUTES: dict[int, tuple] = {}   # id(walls) -> (walls, per-wall grown segment and way-round points)
+_ROUTES_BY_VALUE: dict[tuple, tuple] = {}   # equal maps parsed by many agents in one process share one entry
+_ROUTES_KEPT = 4096
 
 
 def _routes(walls) -> tuple:
@@ -190,6 +192,22 @@ def _routes(walls) -> tuple:
     entry = _ROUTES.get(id(walls))
     if entry is not None and entry[0] is walls:
         return entry[1]
+    try:
+        routes = _ROUTES_BY_VALUE.get(walls)
+    except TypeError:   # a map with lists inside: not hashable, computed every time
+        return _compute_routes(walls)
+    if routes is None:
+        routes = _compute_routes(walls)
+    if isinstance(walls, tuple):   # immutable: safe to keep
+        if len(_ROUTES) > _ROUTES_KEPT:
+            _ROUTES.clear()
+            _ROUTES_BY_VALUE.clear()
+        _ROUTES[id(walls)] = (walls, routes)
+        _ROUTES_BY_VALUE[walls] = routes
+    return routes
+
+
+def _compute_routes(walls) -> tuple:
     routes = []
     for x1, y1, x2, y2 in walls:
         length = math.hypot(x2 - x1, y2 - y1) or 1.0
@@ -200,12 +218,7 @@ def _routes(walls) -> tuple:
         ends = [(x1 - ux * _WAYPOINT_MARGIN, y1 - uy * _WAYPOINT_MARGIN),
                 (x2 + ux * _WAYPOINT_MARGIN, y2 + uy * _WAYPOINT_MARGIN)]
         routes.append((cx, cy, dx, dy, dx - cx, dy - cy, ends))
-    routes = tuple(routes)
-    if isinstance(walls, tuple):   # immutable: safe to keep
-        if len(_ROUTES) > 64:
-            _ROUTES.clear()
-        _ROUTES[id(walls)] = (walls, routes)
-    return routes
+    return tuple(routes)
 
 
 def waypoint(pose, target_xy: tuple[float, float], walls) -> tuple[float, float]:

@@ -9,9 +9,25 @@ from world import protocol as wire
 from world.physics import Physics
 from world.referee import Arrival, Referee
 from world.protocol.scenario import Scenario
-from world.sensors import SensorFrame, SensorModel
+from world.sensors import SensorFrame, SensorModel, axis_rectangles
 
 _START_CLEARANCE = 0.7   # m between robot centres for a start pose to count as free
+_WALL_CLEARANCE = 0.4    # m from a robot centre to any wall: more than half the body's diagonal (0.29 m)
+
+
+def clear_of_walls(walls, x: float, y: float, clearance: float) -> bool:
+    """Whether (x, y) is at least `clearance` from every wall segment and outside every closed block."""
+    blocks, _ = axis_rectangles(walls)
+    if any(x0 <= x <= x1 and y0 <= y <= y1 for x0, y0, x1, y1 in blocks):
+        return False
+    return all(_segment_distance(x, y, *wall) >= clearance for wall in walls)
+
+
+def _segment_distance(x: float, y: float, x1: float, y1: float, x2: float, y2: float) -> float:
+    dx, dy = x2 - x1, y2 - y1
+    length2 = dx * dx + dy * dy
+    t = 0.0 if length2 == 0 else min(1.0, max(0.0, ((x - x1) * dx + (y - y1) * dy) / length2))
+    return math.hypot(x - x1 - t * dx, y - y1 - t * dy)
 
 
 class World:
@@ -71,12 +87,12 @@ class World:
         for pose in poses[index % len(poses):] + poses[:index % len(poses)]:
             if self.physics.is_free(pose.x, pose.y, _START_CLEARANCE):
                 return pose.x, pose.y, pose.theta
-        margin = 1.0
+        margin = _WALL_CLEARANCE   # from the arena's border
         arena = self.scenario.arena
         for _ in range(1000):
             x = self.rng.uniform(margin, arena.width - margin)
             y = self.rng.uniform(margin, arena.height - margin)
-            if self.physics.is_free(x, y, _START_CLEARANCE):
+            if self.physics.is_free(x, y, _START_CLEARANCE) and clear_of_walls(arena.walls, x, y, _WALL_CLEARANCE):
                 return x, y, self.rng.uniform(-math.pi, math.pi)
         raise RuntimeError("no free start pose left in the arena")
 
