@@ -1,9 +1,11 @@
 """One robot as an OS process: subscribes to its own observations only, answers each with a command over Zenoh."""
 from __future__ import annotations
 
+import json
 import logging
 import queue
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -36,6 +38,8 @@ class AgentOptions:
     save_qtable: Path | None = None     # save here on exit, on SIGTERM and periodically
     wait_seconds: float = 30.0          # for the world to come up
     exit_on_world_loss: bool = False
+    save_every_seconds: float = _SAVE_EVERY_SECONDS
+    zenoh_config: Path | None = None    # --zenoh-config: the base of the session's Zenoh config (e.g. a login)
 
 
 def agent_seed(seed: int, robot_id: str) -> np.random.SeedSequence:
@@ -70,17 +74,22 @@ def save(agent: Agent, path: Path | None) -> None:
 def run(options: AgentOptions, stop: threading.Event) -> int:
     """Serve observations until the world's final tick, a stop request or (if asked) the world's loss."""
     keys = wire.Keys(options.namespace)
-    config = session_config("client", connect=list(options.connect), lease_ms=AGENT_LEASE_MS)
+    config = session_config("client", connect=list(options.connect), lease_ms=AGENT_LEASE_MS,
+                            config_file=options.zenoh_config)
     with open_session(config, options.wait_seconds) as session:
         agent = build_agent(options, fetch_config(session, keys, options.wait_seconds))
         inbox: queue.SimpleQueue = queue.SimpleQueue()
         session.declare_subscriber(keys.obs(options.robot_id),
                                    lambda sample: inbox.put(sample.payload.to_bytes()))
+        # With history: Zenoh reports the loss of a router-held token (the world killed) only to a subscriber
+        # that has seen the token; without it an agent never learnt that the world went away.
         session.liveliness().declare_subscriber(
-            keys.alive_world, lambda sample: inbox.put(None) if sample.kind == zenoh.SampleKind.DELETE else None)
+            keys.alive_world, lambda sample: inbox.put(None) if sample.kind == zenoh.SampleKind.DELETE else None,
+            history=True)
         block = zenoh.CongestionControl.BLOCK
-        cmd_pub = session.declare_publisher(keys.cmd(options.robot_id), congestion_control=block)
-        status_pub = session.declare_publisher(keys.status(options.robot_id), congestion_control=block)
+        cmd_pub = CountingPublisher(session.declare_publisher(keys.cmd(options.robot_id), congestion_control=block))
+        status_pub = CountingPublisher(
+            session.declare_publisher(keys.status(options.robot_id), congestion_control=block))
         # Subscribers first, token last: the world gives us a body only once we can hear it.
         token = session.liveliness().declare_token(keys.alive_robot(options.robot_id))
         try:
@@ -88,6 +97,25 @@ def run(options: AgentOptions, stop: threading.Event) -> int:
         finally:
             save(agent, options.save_qtable)
             token.undeclare()
+            report_published(options.robot_id, {keys.cmd(options.robot_id): cmd_pub.count,
+                                                keys.status(options.robot_id): status_pub.count})
+
+
+class CountingPublisher:
+    """A Zenoh publisher that counts its puts, so the agent can say at exit what it published."""
+
+    def __init__(self, publisher):
+        self.publisher = publisher
+        self.count = 0
+
+    def put(self, payload: bytes) -> None:
+        self.publisher.put(payload)
+        self.count += 1
+
+
+def report_published(robot_id: str, counts: dict[str, int]) -> None:
+    """The agent's last line on stderr: messages published per key (what a lossless recording must hold)."""
+    print(json.dumps({"robot": robot_id, "published": counts}), file=sys.stderr, flush=True)
 
 
 def serve(agent: Agent, inbox, cmd_pub, status_pub, options: AgentOptions, stop: threading.Event) -> int:
@@ -116,7 +144,7 @@ def serve(agent: Agent, inbox, cmd_pub, status_pub, options: AgentOptions, stop:
         cmd_pub.put(wire.encode(command))
         if status is not None:
             status_pub.put(wire.encode(status))
-        if time.monotonic() - last_save > _SAVE_EVERY_SECONDS:
+        if time.monotonic() - last_save > options.save_every_seconds:
             save(agent, options.save_qtable)
             last_save = time.monotonic()
     return 0

@@ -16,6 +16,9 @@ log = logging.getLogger("vchain.world")
 WAITING, RUNNING, FINISHED = "waiting", "running", "finished"
 
 
+REJECT_REASONS = ("undecodable", "wrong_robot", "unknown_robot", "stale", "bad_values")
+
+
 @dataclass
 class RejectCounts:
     """Messages the world dropped, by reason; never fatal."""
@@ -29,6 +32,9 @@ class RejectCounts:
     @property
     def total(self) -> int:
         return self.undecodable + self.wrong_robot + self.unknown_robot + self.stale + self.bad_values
+
+    def by_reason(self) -> dict[str, int]:
+        return {reason: getattr(self, reason) for reason in REJECT_REASONS}
 
     def count(self, reason: str, detail: str) -> None:
         setattr(self, reason, getattr(self, reason) + 1)
