@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import time
+from pathlib import Path
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
@@ -13,18 +15,74 @@ class SessionError(RuntimeError):
     """Zenoh could not be opened as asked (port in use, nothing to connect to, bad endpoint)."""
 
 
-def session_config(mode: str, listen: list[str] | None = None, connect: list[str] | None = None,
-                   lease_ms: int | None = None, config_file: str | None = None):
-    """Build a zenoh.Config; the world is a router, everything else a client of it."""
+class ConfigFileError(SessionError):
+    """A --zenoh-config file that Zenoh cannot load."""
+
+
+def zenoh_error_line(exc: Exception) -> str:
+    """Zenoh's message on one line, without the Rust source location it appends."""
+    text = " ".join(part.strip(" |") for part in str(exc).splitlines() if part.strip(" |"))
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?$", "", text).strip() or type(exc).__name__
+
+
+def load_config_file(path: str | Path):
+    """The zenoh.Config of a json5 file; ConfigFileError (one line) when it is missing or invalid."""
     import zenoh
 
-    config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ConfigFileError(f"{path}: {zenoh_error_line(exc)}") from None
+
+
+def file_endpoints(config_file: str | Path | None, kind: str, mode: str) -> list[str]:
+    """The `listen` or `connect` endpoints a config file names for `mode` ([] when it leaves Zenoh's default)."""
+    import zenoh
+
+    if config_file is None:
+        return []
+    path = f"{kind}/endpoints"
+    value = json.loads(load_config_file(config_file).get_json(path))
+    if value == json.loads(zenoh.Config().get_json(path)):
+        return []
+    if isinstance(value, dict):   # Zenoh also accepts endpoints per mode
+        value = value.get(mode, [])
+    return list(value)
+
+
+def resolve_endpoints(given: list[str] | None, config_file: str | Path | None, kind: str, mode: str,
+                      default: str = DEFAULT_ENDPOINT) -> list[str]:
+    """Endpoints from the command line, else the config file's, else the default."""
+    return list(given or file_endpoints(config_file, kind, mode) or [default])
+
+
+def per_robot_config(config_file: str | Path | None, robot_id: str) -> Path | None:
+    """`{id}` in a --zenoh-config path stands for the robot id, so each agent can log in as itself."""
+    return None if config_file is None else Path(str(config_file).replace("{id}", robot_id))
+
+
+def session_config(mode: str, listen: list[str] | None = None, connect: list[str] | None = None,
+                   lease_ms: int | None = None, config_file: str | Path | None = None):
+    """Build a zenoh.Config; the world is a router, everything else a client of it.
+
+    Precedence: a --zenoh-config file is the base (authentication, access control, TLS, timeouts, ...); on top
+    of it the process always sets its mode, turns multicast scouting and gossip off, and sets the agent's lease.
+    Endpoints given here replace the file's; when none are given, the file's stay.
+    """
+    import zenoh
+
+    config = load_config_file(config_file) if config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
-    config.insert_json5("adminspace/enabled", "false")
-    config.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
-    config.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    if not config_file:
+        config.insert_json5("adminspace/enabled", "false")
+    for kind, endpoints in (("listen", listen), ("connect", connect)):
+        if endpoints or not config_file:
+            config.insert_json5(f"{kind}/endpoints", json.dumps(list(endpoints or [])))
+        elif kind == "listen" and not file_endpoints(config_file, kind, mode):
+            # Zenoh's default would listen on every interface: only listen where someone asked to.
+            config.insert_json5("listen/endpoints", "[]")
     if lease_ms is not None:
         # The lease that detects a hung process is the one on that process's own session.
         config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
@@ -42,7 +100,7 @@ def open_session(config, wait_seconds: float = 0.0):
             return zenoh.open(config)
         except zenoh.ZError as exc:
             if time.monotonic() >= deadline:
-                raise SessionError(str(exc).splitlines()[0] if str(exc) else "zenoh open failed") from None
+                raise SessionError(zenoh_error_line(exc) if str(exc) else "zenoh open failed") from None
             time.sleep(0.1)
 
 

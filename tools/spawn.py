@@ -9,12 +9,14 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
 from tools.analysis import format_table, summarize
 from tools.cli import UsageError
-from tools.session import free_port, open_session, session_config, tcp_port_in_use
+from tools.session import (ConfigFileError, free_port, load_config_file, open_session, per_robot_config,
+                           session_config, tcp_port_in_use)
 from world import protocol as wire
 
 _AGENT_GRACE_SECONDS = 10.0
@@ -64,6 +66,34 @@ def add_run_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs"),
                         help="directory under which a run directory is made (default: %(default)s)")
     add_network(parser, listen=True)
+    parser.add_argument("--secure", action="store_true",
+                        help="per-run credentials (one login per agent, the recorder and the operator) and Zenoh "
+                             "access control on the world: each agent may only use its own keys, the recorder "
+                             "only listens, only the operator may change task values (see docs/security.md); "
+                             "the logins are in OUT/<run>/secure, the operator's for `vchain set-values "
+                             "--zenoh-config OUT/<run>/secure/operator.json5`")
+
+
+@dataclass(frozen=True)
+class RunConfigs:
+    """The --zenoh-config file each process of a run gets (None: Zenoh's defaults)."""
+    world: Path | None
+    recorder: Path | None
+    operator: Path | None       # the spawner's own session
+    agents: dict[str, Path | None]
+
+
+def run_configs(args, run_dir: Path, robot_ids: list[str]) -> RunConfigs:
+    """With --secure, fresh logins and the world's access control; else --zenoh-config (if any) for everyone."""
+    if not args.secure:
+        return RunConfigs(args.zenoh_config, args.zenoh_config, args.zenoh_config,
+                          {r: args.zenoh_config for r in robot_ids})
+    from tools.security import OPERATOR_USER, RECORDER_USER, write_secure_run
+
+    secure = write_secure_run(run_dir, wire.Keys(args.namespace), robot_ids, base=args.zenoh_config)
+    logins = secure.client_configs
+    return RunConfigs(secure.world_config, logins[RECORDER_USER], logins[OPERATOR_USER],
+                      {r: logins[r] for r in robot_ids})
 
 
 def add_agents_arguments(parser) -> None:
@@ -94,9 +124,11 @@ def _python(*args: str) -> list[str]:
     return [sys.executable, "-m", "tools", *args]
 
 
-def agent_argv(robot_id: str, circuit: int, args, connect: list[str]) -> list[str]:
+def agent_argv(robot_id: str, circuit: int, args, connect: list[str], zenoh_config: Path | None = None) -> list[str]:
     argv = _python("agent", "--id", robot_id, "--controller", args.controller, "--circuit", str(circuit),
                    "--seed", str(args.seed), "--namespace", args.namespace, "--wait", str(args.wait))
+    if zenoh_config is not None:   # a file name only: credentials never go on a command line `ps` shows
+        argv += ["--zenoh-config", str(zenoh_config)]
     for ep in connect:
         argv += ["--connect", ep]
     if args.qtables is not None:
@@ -159,9 +191,11 @@ class ProcessGroup:
         self.wait(list(self.children), 5.0)
 
 
-def _world_argv(args, listen: list[str], seconds: float) -> list[str]:
+def _world_argv(args, listen: list[str], seconds: float, zenoh_config: Path | None) -> list[str]:
     argv = _python("world", "--robots", str(args.robots), "--seed", str(args.seed), "--clock", args.clock,
                    "--speed", str(args.speed), "--sim-seconds", str(seconds), "--namespace", args.namespace)
+    if zenoh_config is not None:
+        argv += ["--zenoh-config", str(zenoh_config)]
     for ep in listen:
         argv += ["--listen", ep]
     for ep in args.connect or []:
@@ -255,6 +289,8 @@ def cmd_run(args) -> int:
         raise UsageError(f"{args.scenario}: no such scenario file")
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} is a file, not a directory")
+    if args.secure and args.transport == "inproc":
+        raise UsageError("--secure secures Zenoh sessions: it needs --transport zenoh")
     robot_ids = group_ids(args, args.robots)
     args.robots = len(robot_ids)
     circuits = allocation_circuits(args.allocation, args.robots)
@@ -271,25 +307,31 @@ def cmd_run(args) -> int:
     if args.transport == "inproc":
         return _run_inproc(args, robot_ids, circuits, seconds, run_dir)
     connect = [ep.replace("0.0.0.0", "127.0.0.1") for ep in listen[:1]]
+    configs = run_configs(args, run_dir, robot_ids)
     group = ProcessGroup(run_dir / "logs")
     stop = stop_on_signals()
     keys = wire.Keys(args.namespace)
     monitor = Monitor(keys)
     try:
-        world = group.start("world", _world_argv(args, listen, seconds))
+        world = group.start("world", _world_argv(args, listen, seconds, configs.world))
         _wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
-        with open_session(session_config("client", connect=connect), 15.0) as session:
+        with open_session(session_config("client", connect=connect, config_file=configs.operator), 15.0) as session:
             session.declare_subscriber(keys.all_events, monitor.on_event)
             session.declare_subscriber(keys.progress, monitor.on_progress)
             _wait_for_token(session, keys.alive_world, world, 15.0)
             recording = run_dir / "run.mcap"
             if args.record:
                 group.start("recorder", _python("record", "-o", str(recording), "--namespace", args.namespace,
-                                                "--connect", connect[0]))
+                                                "--connect", connect[0],
+                                                *_config_args(configs.recorder)))
             print(f"world pid {world.pid} listening on {', '.join(listen)} (namespace {args.namespace})",
                   file=sys.stderr)
+            if args.secure:
+                print(f"secure run: logins in {configs.world.parent}; change task values with vchain set-values "
+                      f"... --connect {connect[0]} --namespace {args.namespace} --zenoh-config {configs.operator}",
+                      file=sys.stderr)
             for robot_id, circuit in zip(robot_ids, circuits):
-                child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect))
+                child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect, configs.agents[robot_id]))
                 print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
             print("kill -9 a robot's pid to make it break down; Ctrl-C stops the run", file=sys.stderr)
             watcher = threading.Thread(target=_forward_stop, args=(stop, group), daemon=True)
@@ -345,6 +387,10 @@ def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float,
     return _report(monitor, run_dir, recording, 0)
 
 
+def _config_args(zenoh_config: Path | None) -> list[str]:
+    return [] if zenoh_config is None else ["--zenoh-config", str(zenoh_config)]
+
+
 def _forward_stop(stop: threading.Event, group: ProcessGroup) -> None:
     stop.wait()
     group.signal("world", signal.SIGINT)
@@ -373,12 +419,19 @@ def cmd_agents(args) -> int:
     check_qtable_dirs(args, robot_ids)
     if args.logs is not None:
         args.logs.mkdir(parents=True, exist_ok=True)
-    connect = args.connect or ["tcp/127.0.0.1:7447"]
+    configs = {r: per_robot_config(args.zenoh_config, r) for r in robot_ids}
+    for robot_id, path in configs.items():
+        if path is not None:
+            try:
+                load_config_file(path)
+            except ConfigFileError as exc:
+                raise UsageError(f"--zenoh-config for {robot_id}: {exc}") from None
+    connect = args.connect or []   # none given: each agent takes its file's endpoints, or the default
     group = ProcessGroup(args.logs)
     stop = stop_on_signals()
     try:
         for robot_id, circuit in zip(robot_ids, circuits):
-            child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect))
+            child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect, configs[robot_id]))
             print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
         while not stop.is_set() and any(c.poll() is None for c in group.children.values()):
             stop.wait(0.2)

@@ -6,6 +6,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
 
@@ -33,6 +34,7 @@ class WorldOptions:
     sim_seconds: float = 3600.0
     robots: int = 1                 # wait for this many before simulated time starts
     wait_recorder: bool = False
+    zenoh_config: Path | None = None   # --zenoh-config: the base of the router's Zenoh config
 
 
 class Inbox:
@@ -104,7 +106,8 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
     loop = LockstepLoop(world, keys, end_tick, options.robots, lockstep=options.clock == LOCKSTEP)
     loop.need_recorder = options.wait_recorder
     inbox = Inbox(loop, keys, options.scenario.circuits)
-    config = session_config("router", listen=list(options.listen), connect=list(options.connect))
+    config = session_config("router", listen=list(options.listen), connect=list(options.connect),
+                            config_file=options.zenoh_config)
     with open_session(config) as session:
         session.declare_subscriber(keys.all_cmds, inbox.on_command)
         session.liveliness().declare_subscriber(keys.alive_robots, inbox.on_robot_liveliness, history=True)
