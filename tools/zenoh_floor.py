@@ -1,0 +1,168 @@
+"""The bare Zenoh lockstep floor: the world/agent message pattern with no simulation and no controller.
+
+`python -m tools.zenoh_floor world ...` is a Zenoh router that, each tick, publishes one real encoded observation
+to each of N agents and waits for each one's command; `... agent ...` is a client that answers every observation
+with a real encoded command. Sessions, keys and congestion control are those of world/node.py and
+robot_agent/node.py, so `vchain bench` can report each lockstep figure as a fraction of this one.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import sys
+import time
+
+from tools.session import open_session, session_config
+from world import protocol as wire
+
+# The lease of robot_agent/node.py (AGENT_LEASE_MS), not imported so that a floor agent loads no controller code.
+AGENT_LEASE_MS = 1000
+REPLY_TIMEOUT_SECONDS = 30.0     # a lost command stalls lockstep; after this the floor gives up
+JOIN_TIMEOUT_SECONDS = 120.0     # for every agent (and the recorder, if asked) to show up
+
+
+class FloorError(RuntimeError):
+    """The floor could not run: agents missing, a command lost."""
+
+
+def observation_payloads(scenario, robot_ids: list[str]) -> dict[str, bytes]:
+    """Each robot's first observation in `scenario`, encoded: the size and content of a real one."""
+    from world.sim import World   # only the world side builds them; agents never load the simulator
+
+    world = World(scenario, 0)
+    for robot_id in robot_ids:
+        world.add_robot(robot_id)
+    return {robot_id: wire.encode(obs) for robot_id, obs in world.observe().items()}
+
+
+def command_payload(robot_id: str) -> bytes:
+    return wire.encode(wire.Command(0, 0, robot_id, 0.3, 0.1, 1, "approach_target_location"))
+
+
+# ---------------------------------------------------------------- world side
+def run_world(robots: int, ticks: int, namespace: str, listen: list[str], scenario,
+              wait_recorder: bool = False) -> dict:
+    """Serve `ticks` lockstep ticks to `robots` agents; returns the timing and what was published, per key."""
+    import zenoh
+
+    keys = wire.Keys(namespace)
+    robot_ids = [wire.robot_id_of(i) for i in range(robots)]
+    observations = observation_payloads(scenario, robot_ids)
+    replies: queue.SimpleQueue = queue.SimpleQueue()
+    arrivals: queue.SimpleQueue = queue.SimpleQueue()
+    config_reply = wire.encode(wire.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values))
+    block = zenoh.CongestionControl.BLOCK
+    with open_session(session_config("router", listen=listen)) as session:
+        # As world/node.py's Inbox: the callback only hands key and bytes to the world's own thread.
+        session.declare_subscriber(keys.all_cmds, lambda s: replies.put((str(s.key_expr), s.payload.to_bytes())))
+        session.liveliness().declare_subscriber(keys.alive_robots, lambda s: arrivals.put(str(s.key_expr)),
+                                                history=True)
+        session.liveliness().declare_subscriber(keys.alive_recorder, lambda s: arrivals.put("recorder"),
+                                                history=True)
+        session.declare_queryable(keys.config, lambda q: q.reply(keys.config, config_reply))
+        publishers = [(session.declare_publisher(keys.obs(r), congestion_control=block), observations[r])
+                      for r in robot_ids]
+        done = session.declare_publisher(keys.event("run"), congestion_control=block)
+        token = session.liveliness().declare_token(keys.alive_world)
+        _wait_for_arrivals(arrivals, robots, wait_recorder)
+        started = time.monotonic()
+        for _ in range(ticks):
+            for publisher, payload in publishers:
+                publisher.put(payload)
+            for _ in range(robots):
+                try:
+                    replies.get(timeout=REPLY_TIMEOUT_SECONDS)
+                except queue.Empty:
+                    raise FloorError(f"a command did not come within {REPLY_TIMEOUT_SECONDS:g} s") from None
+        finished = time.monotonic()
+        done.put(wire.encode(wire.RunEvent(0, "finish", tuple(robot_ids), 0)))
+        token.undeclare()
+    published = {keys.obs(r): ticks for r in robot_ids}
+    published[keys.event("run")] = 1
+    return {"robots": robots, "ticks": ticks, "wall_seconds": finished - started, "started": started,
+            "finished": finished, "obs_bytes": round(sum(map(len, observations.values())) / robots),
+            "published": published}
+
+
+def _wait_for_arrivals(arrivals: queue.SimpleQueue, robots: int, wait_recorder: bool) -> None:
+    seen: set[str] = set()
+    deadline = time.monotonic() + JOIN_TIMEOUT_SECONDS
+    while len(seen - {"recorder"}) < robots or (wait_recorder and "recorder" not in seen):
+        try:
+            seen.add(arrivals.get(timeout=max(0.0, deadline - time.monotonic())))
+        except queue.Empty:
+            raise FloorError(f"only {len(seen - {'recorder'})} of {robots} agents"
+                             f"{' and no recorder' if wait_recorder and 'recorder' not in seen else ''} "
+                             f"came within {JOIN_TIMEOUT_SECONDS:g} s") from None
+
+
+# ---------------------------------------------------------------- agent side
+def run_agent(robot_id: str, namespace: str, connect: list[str], wait_seconds: float = 30.0) -> dict:
+    """Answer every observation with one command until the world's finish; returns what was published."""
+    import zenoh
+
+    keys = wire.Keys(namespace)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    reply = command_payload(robot_id)
+    config = session_config("client", connect=connect, lease_ms=AGENT_LEASE_MS)
+    sent = 0
+    with open_session(config, wait_seconds) as session:
+        session.declare_subscriber(keys.obs(robot_id), lambda sample: inbox.put(sample.payload.to_bytes()))
+        session.declare_subscriber(keys.event("run"), lambda sample: inbox.put(None))
+        session.liveliness().declare_subscriber(   # a world that dies also ends the agent, as in the real one
+            keys.alive_world, lambda s: inbox.put(None) if s.kind == zenoh.SampleKind.DELETE else None)
+        cmd_pub = session.declare_publisher(keys.cmd(robot_id), congestion_control=zenoh.CongestionControl.BLOCK)
+        token = session.liveliness().declare_token(keys.alive_robot(robot_id))   # last, as the real agent
+        while inbox.get() is not None:
+            cmd_pub.put(reply)
+            sent += 1
+        token.undeclare()
+    return {"robot_id": robot_id, "published": {keys.cmd(robot_id): sent}}
+
+
+# ---------------------------------------------------------------- command line
+def _parser() -> argparse.ArgumentParser:
+    from tools.cli import Parser, endpoint, namespace, positive_int, robot_id
+
+    parser = Parser(prog="python -m tools.zenoh_floor", description=__doc__.splitlines()[0])
+    sides = parser.add_subparsers(dest="side", required=True, parser_class=Parser)
+    world = sides.add_parser("world", help="the router that publishes observations and waits for commands")
+    world.add_argument("--robots", type=positive_int, required=True)
+    world.add_argument("--ticks", type=positive_int, required=True)
+    world.add_argument("--listen", type=endpoint, required=True)
+    world.add_argument("--scenario", help="TOML scenario whose observations are sent (default: the paper's)")
+    world.add_argument("--wait-recorder", action="store_true", help="start only once a recorder is there")
+    agent = sides.add_parser("agent", help="a client that answers each observation with a command")
+    agent.add_argument("--id", type=robot_id, required=True)
+    agent.add_argument("--connect", type=endpoint, required=True)
+    agent.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the world")
+    for side in (world, agent):
+        side.add_argument("--namespace", type=namespace, required=True)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one side and print its result as one JSON line on stdout."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.side == "world":
+            from world.protocol.scenario import ScenarioError, load
+            try:
+                scenario = load(args.scenario)
+            except ScenarioError as exc:
+                print(f"zenoh_floor: error: {exc}", file=sys.stderr)
+                return 2
+            result = run_world(args.robots, args.ticks, args.namespace, [args.listen], scenario,
+                               args.wait_recorder)
+        else:
+            result = run_agent(args.id, args.namespace, [args.connect], args.wait)
+    except FloorError as exc:
+        print(f"zenoh_floor {args.side}: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(result), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
