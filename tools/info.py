@@ -74,47 +74,20 @@ class RecordingInfo:
         return out
 
 
-class _EventTally:
-    """Robots, joins, removals, seed and the end of the run, from the world's events as they are read."""
+def _run_reader(info: RecordingInfo):
+    """The shared reader of world events (tools.analysis.RunReader), without statuses and states."""
+    from tools.analysis import RunReader
+    return RunReader(info.namespace, states=False, statuses=False)
 
-    def __init__(self, info: RecordingInfo, epoch_ns: int):
-        self.info, self.epoch_ns = info, epoch_ns
-        keys = wire.Keys(info.namespace)
-        self.kinds = {keys.event("join"): wire.JoinEvent, keys.event("removal"): wire.RemovalEvent,
-                      keys.event("run"): wire.RunEvent}
-        self.progress_key = keys.progress
 
-    @property
-    def topics(self) -> list[str]:
-        return list(self.kinds)
-
-    def add(self, topic: str, payload: bytes) -> None:
-        expected = self.kinds.get(topic)
-        if expected is None and topic != self.progress_key:
-            return
-        try:
-            msg = wire.decode(payload, expected or wire.Progress)
-        except wire.ProtocolError:
-            return
-        info = self.info
-        if isinstance(msg, wire.JoinEvent):
-            info.joins.append((msg.stamp_ns / NS_PER_S, msg.robot_id))
-        elif isinstance(msg, wire.RemovalEvent):
-            info.removals.append((msg.stamp_ns / NS_PER_S, msg.robot_id, msg.reason))
-        elif isinstance(msg, wire.RunEvent):
-            if msg.phase == "start":
-                info.seed = msg.seed
-            elif msg.phase == "finish":
-                info.finished = True
-        elif isinstance(msg, wire.Progress):
-            info.wall_seconds = msg.wall_seconds
-
-    def finish(self) -> None:
-        keys, info = wire.Keys(self.info.namespace), self.info
-        robots = [robot for _, robot in info.joins]
-        robots += sorted({keys.robot_of(topic) for topic in info.channels} - {None} - set(robots),
-                         key=lambda r: (len(r), r))
-        info.robots = list(dict.fromkeys(robots))
+def _take_run_facts(info: RecordingInfo, reader) -> None:
+    """Robots, joins, removals, seed, end of run and wall time from what the reader collected."""
+    record = reader.record
+    info.joins, info.removals, info.seed = record.joins, record.removals, record.seed
+    info.finished, info.wall_seconds = record.finished, record.wall_seconds
+    keys = wire.Keys(info.namespace)
+    from_keys = {keys.robot_of(topic) for topic in info.channels} - {None} - set(record.robots)
+    info.robots = record.robots + sorted(from_keys, key=lambda r: (len(r), r))   # e.g. joined before the recording
 
 
 def _epoch(metadata: dict[str, dict[str, str]]) -> int:
@@ -166,16 +139,17 @@ def _inspect_indexed(path: Path) -> RecordingInfo | None:
                 end_s=(stats.message_end_time - epoch) / NS_PER_S if has_messages else None,
                 readable_bytes=0)
             info.readable_bytes = info.size_bytes
-            tally = _EventTally(info, epoch)
-            events = [t for t in tally.topics if t in channels]
-            if events:
-                for _, channel, message in reader.iter_messages(topics=events, log_time_order=False):
-                    tally.add(channel.topic, message.data)
-            if tally.progress_key in channels:   # the last progress report only: read backwards
-                for _, channel, message in reader.iter_messages(topics=[tally.progress_key], reverse=True):
-                    tally.add(channel.topic, message.data)
+            run = _run_reader(info)
+            progress = run.progress_key
+            wanted = [t for t in channels if run.wants(t) and t != progress]
+            if wanted:
+                for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
+                    run.add(channel.topic, message.data)
+            if progress in channels:   # the last progress report only: read backwards
+                for _, channel, message in reader.iter_messages(topics=[progress], reverse=True):
+                    run.add(channel.topic, message.data)
                     break
-            tally.finish()
+            _take_run_facts(info, run)
             return info
     except OSError as exc:
         raise RecordingError(f"cannot open recording {path}: {exc.strerror}") from None
@@ -190,7 +164,7 @@ def _inspect_by_scan(path: Path) -> RecordingInfo:
     schemas: dict[int, str] = {}
     topics: dict[int, str] = {}
     first_ns = last_ns = None
-    tally: _EventTally | None = None
+    run = None   # made at the first message, when the metadata (and so the namespace) has been read
     for record in scan:
         if isinstance(record, Message):
             topic = topics.get(record.channel_id)
@@ -200,9 +174,9 @@ def _inspect_by_scan(path: Path) -> RecordingInfo:
             info.messages += 1
             first_ns = record.log_time if first_ns is None else min(first_ns, record.log_time)
             last_ns = record.log_time if last_ns is None else max(last_ns, record.log_time)
-            if tally is None:
-                tally = _EventTally(info, _epoch(info.metadata))
-            tally.add(topic, record.data)
+            if run is None:
+                run = _run_reader(info)
+            run.add(topic, record.data)
         elif isinstance(record, Channel):
             topics[record.id] = record.topic
             info.channels.setdefault(record.topic, ChannelInfo(record.topic, schemas.get(record.schema_id, ""),
@@ -218,7 +192,7 @@ def _inspect_by_scan(path: Path) -> RecordingInfo:
     epoch = _epoch(info.metadata)
     if first_ns is not None:
         info.start_s, info.end_s = (first_ns - epoch) / NS_PER_S, (last_ns - epoch) / NS_PER_S
-    (tally or _EventTally(info, epoch)).finish()
+    _take_run_facts(info, run or _run_reader(info))
     return info
 
 

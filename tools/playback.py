@@ -81,7 +81,9 @@ def select_topics(info: RecordingInfo, requested: list[str] | None, target_names
 
     A request may use the recorded namespace or the target one. Raises PlayError naming what matches nothing.
     """
-    recorded = sorted(info.channels)
+    # Only the raw channels, under the namespace: the Foxglove ones (/arena, ...) are drawn from them by the
+    # recorder and are no Zenoh keys.
+    recorded = sorted(t for t in info.channels if t.startswith(info.namespace + "/"))
     if not requested:
         return recorded
     source_prefix, target_prefix = info.namespace + "/", target_namespace + "/"
@@ -423,11 +425,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", type=endpoint, action="append", default=None, metavar="ENDPOINT",
                         help="connect to this Zenoh router (a client of it, unless --listen is given too); "
                              "repeatable")
+    from tools.cli import add_zenoh_config
+    add_zenoh_config(parser)
 
 
 def cmd_play(args) -> int:
     from tools.cli import UsageError
-    from tools.session import SessionError, open_session, session_config, tcp_port_in_use
+    from tools.session import SessionError, file_endpoints, open_session, session_config, tcp_port_in_use
 
     try:
         info = open_recording(args.recording)
@@ -447,6 +451,9 @@ def cmd_play(args) -> int:
     if options.start_offset >= info.duration_s and options.start_offset > 0:
         raise UsageError(f"--start-offset {options.start_offset:g} s is past the end of the recording "
                          f"({info.duration_s:.1f} s long)")
+    if not options.listen and not options.connect and args.zenoh_config:   # the file's endpoints, if any
+        options.listen = file_endpoints(args.zenoh_config, "listen", "router")
+        options.connect = [] if options.listen else file_endpoints(args.zenoh_config, "connect", "client")
     if not options.listen and not options.connect:
         options.listen = [DEFAULT_LISTEN]
     for ep in options.listen:
@@ -458,7 +465,8 @@ def cmd_play(args) -> int:
     control = Control(paused=options.start_paused)
     control.install_signals()
     try:
-        with open_session(session_config(mode, listen=options.listen, connect=options.connect),
+        with open_session(session_config(mode, listen=options.listen, connect=options.connect,
+                                         config_file=args.zenoh_config),
                           5.0 if mode == "client" else 0.0) as session:
             where = ", ".join(options.listen or options.connect)
             print(f"vchain play: {args.recording} ({info.duration_s:.1f} s, {len(playable)} keys) into namespace "

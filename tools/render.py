@@ -1,6 +1,6 @@
 """`vchain render`: a recording as the paper draws its runs: the arena with its circuits and beacons, each
 robot's ground-truth trajectory coloured by the circuit of the last target it reached (Figure 1), and the share
-of time spent in each h:l state (Figure 2); or, with --animate, a GIF of the robots moving.
+of time spent in each h:l state (Figure 2); or, with --animate, a GIF or MP4 of the robots moving.
 
 The arena comes from the world's config the recorder keeps on `<ns>/world/config`; the trajectories from the
 WorldState messages (2 Hz ground truth); the states and colours from the world's events.
@@ -14,25 +14,30 @@ from bisect import bisect_right
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tools.analysis import Summary, state_order, summarize
+from tools.analysis import RunRecord, Summary, read_run, state_order, summarize
 from tools.info import RecordingInfo, open_recording, truncation_reported
-from tools.recorder import RecordingError, read_recording
+from tools.recorder import RecordingError
 from world import protocol as wire
-from world.protocol.scenario import SOURCE, Scenario, ScenarioError, from_dict
+from world.protocol.scenario import SOURCE, Scenario
 
 NS_PER_S = 1_000_000_000
 GAP_SECONDS = 1.5            # a longer gap between two poses of a robot is not drawn as a line
 NO_CIRCUIT_COLOUR = "0.55"
 CIRCUIT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 MAX_FRAMES = 900
+PICTURE_INCHES = (10.5, 4.9)   # a full-width figure in print, with fonts that stay readable there
+PICTURE_DPI = 200
+PNG_COLOURS = 128              # antialiased lines need no more; saves three quarters of the file
+ANIMATION_SUFFIXES = (".gif", ".mp4")
+CONTROLLER_NAMES = {"vc": "Q-learning (vacancy chain)", "random": "random", "static": "static"}
 
 DESCRIPTION = (
     "Draw a recording as the paper draws its runs: the arena (outer and inner walls from the world's config "
     "in the recording) with its beacons and circuits, each robot's ground-truth trajectory coloured by the "
     "circuit of the last target it reached, and beside it the share of time in each h:l state (h robots "
     "whose last target was on the high-value circuit). The format follows the output's suffix (png, svg, "
-    "pdf). With --animate, write a GIF of the robots moving instead (needs Pillow), with the time shares "
-    "so far beside them.")
+    "pdf). With --animate, write a GIF or an MP4 of the robots moving instead, with the time shares so far "
+    "beside them.")
 
 
 @dataclass
@@ -54,6 +59,7 @@ class RunData:
     events: list
     values: tuple[float, ...]
     seed: int | None = None
+    controllers: tuple[str, ...] = ()   # the robots' controllers, from their statuses
 
     @property
     def high_circuit(self) -> int:
@@ -63,43 +69,44 @@ class RunData:
 def load(path: Path) -> RunData:
     """The arena, the trajectories and the events of a recording (a truncated one: up to its break)."""
     info = open_recording(path)
-    keys = wire.Keys(info.namespace)
-    event_prefix = keys.ns + "/world/event/"
-    scenario, recorded = None, False
+    record = read_run(path, states=True)
+    scenario, recorded = record.scenario()
+    values = record.initial_values or tuple(scenario.referee.circuit_values)
+    seed = record.seed if record.seed is not None else info.seed
+    controllers = tuple(sorted({s.controller for s in record.statuses}))
+    return RunData(info, scenario, recorded, tracks_of(record), record.events, values, seed, controllers)
+
+
+def tracks_of(record: RunRecord) -> dict[str, Track]:
+    """Each robot's ground-truth poses (its join pose first), with the circuit of the last target it had
+    reached at each (0 before the first, and again after a removal)."""
     tracks: dict[str, Track] = {}
-    events: list = []
     last_circuit: dict[str, int] = {}
-    for topic, _, payload in read_recording(path):
-        if topic == keys.state:
-            try:
-                state = wire.decode(payload, wire.WorldState)
-            except wire.ProtocolError:
-                continue
-            for robot, pose in zip(state.robot_ids, state.poses):
-                _add_pose(tracks, robot, state.stamp_ns / NS_PER_S, pose, last_circuit.get(robot, 0))
-        elif topic.startswith(event_prefix):
-            try:
-                event = wire.decode(payload)
-            except wire.ProtocolError:
-                continue
-            events.append(event)
-            if isinstance(event, wire.JoinEvent):   # where it starts (the first world state is 0.5 s later)
-                _add_pose(tracks, event.robot_id, event.stamp_ns / NS_PER_S, event.pose, 0)
-            elif isinstance(event, wire.ArrivalEvent):
-                last_circuit[event.robot_id] = event.circuit
-            elif isinstance(event, wire.RemovalEvent):
-                last_circuit.pop(event.robot_id, None)
-        elif topic == keys.config and scenario is None:
-            try:
-                scenario, recorded = from_dict(wire.decode(payload, wire.WorldConfig).scenario), True
-            except (wire.ProtocolError, ScenarioError):
-                pass
-    if scenario is None:
-        scenario = Scenario()
-    values = next((tuple(e.values) for e in events if isinstance(e, wire.ValuesEvent)),
-                  tuple(scenario.referee.circuit_values))
-    seed = next((e.seed for e in events if isinstance(e, wire.RunEvent) and e.phase == "start"), info.seed)
-    return RunData(info, scenario, recorded, tracks, events, values, seed)
+    events = sorted(record.events, key=lambda e: e.stamp_ns)   # stable: recorded order within a tick
+    k = 0
+    for state in record.states:
+        while k < len(events) and events[k].stamp_ns <= state.stamp_ns:
+            _apply_event(events[k], tracks, last_circuit)
+            k += 1
+        for robot, pose in zip(state.robot_ids, state.poses):
+            _add_pose(tracks, robot, state.stamp_ns / NS_PER_S, pose, last_circuit.get(robot, 0))
+    for event in events[k:]:
+        _apply_event(event, tracks, last_circuit)
+    for track in tracks.values():   # a join pose recorded after a later world state: keep time order
+        if track.t != sorted(track.t):
+            order = sorted(range(len(track.t)), key=track.t.__getitem__)
+            for name in ("t", "x", "y", "theta", "circuit"):
+                setattr(track, name, [getattr(track, name)[i] for i in order])
+    return tracks
+
+
+def _apply_event(event, tracks: dict[str, Track], last_circuit: dict[str, int]) -> None:
+    if isinstance(event, wire.JoinEvent):   # where it starts (the first world state is 0.5 s later)
+        _add_pose(tracks, event.robot_id, event.stamp_ns / NS_PER_S, event.pose, 0)
+    elif isinstance(event, wire.ArrivalEvent):
+        last_circuit[event.robot_id] = event.circuit
+    elif isinstance(event, wire.RemovalEvent):
+        last_circuit.pop(event.robot_id, None)
 
 
 def _add_pose(tracks: dict[str, Track], robot: str, t: float, pose, circuit: int) -> None:
@@ -152,6 +159,8 @@ def draw_arena(ax, run: RunData) -> None:
             ax.add_patch(FancyArrowPatch((source.x, source.y), (sink.x, sink.y), arrowstyle="<|-|>",
                                          mutation_scale=16, linestyle=(0, (6, 4)), linewidth=1.4, color=colour,
                                          alpha=0.55, shrinkA=18, shrinkB=18, zorder=2))
+    if block is not None:
+        _label_corridors(ax, run, block)
     for beacon in scenario.beacons:
         colour = circuit_colour(beacon.circuit)
         marker = ">" if beacon.role == SOURCE else "s"
@@ -161,12 +170,33 @@ def draw_arena(ax, run: RunData) -> None:
         away = 1 if beacon.y > h / 2 else -1   # off the circuit's line, towards the outer wall
         ax.annotate(f"{beacon.role} {beacon.circuit}", (beacon.x, beacon.y), xytext=(10 * inward, 11 * away),
                     textcoords="offset points", ha="left" if inward > 0 else "right", va="center",
-                    fontsize=9, color=colour, fontweight="bold", zorder=6)
+                    fontsize=9, color=colour, fontweight="bold", zorder=6,
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor="none", alpha=0.8))
     ax.set_xlim(-0.3, w + 0.3)
     ax.set_ylim(-0.3, h + 0.3)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+
+
+def _label_corridors(ax, run: RunData, block: list[tuple[float, float]]) -> None:
+    """Name each circuit's corridor on the edge of the block that faces it (the block is empty space)."""
+    xs, ys = [x for x, _ in block], [y for _, y in block]
+    scenario = run.scenario
+    for circuit in range(1, scenario.circuits + 1):
+        targets = scenario.targets(circuit, SOURCE) + scenario.targets(circuit, "sink")
+        if not targets:
+            continue
+        y = sum(t.y for t in targets) / len(targets)
+        if min(ys) <= y <= max(ys):
+            continue   # a corridor beside the block, not above or below it: no room for a label
+        above = y > max(ys)
+        value = run.values[circuit - 1] if circuit - 1 < len(run.values) else float("nan")
+        rank = "high" if circuit == run.high_circuit else "low"
+        ax.text((min(xs) + max(xs)) / 2, max(ys) - 0.3 if above else min(ys) + 0.3,
+                f"{'▲' if above else '▼'}  corridor of circuit {circuit}: {rank} value, r = {value:g}  "
+                f"{'▲' if above else '▼'}", ha="center", va="top" if above else "bottom", fontsize=10,
+                color=circuit_colour(circuit), fontweight="bold", zorder=4)
 
 
 def _segments(track: Track, until: float | None = None, since: float | None = None):
@@ -253,7 +283,7 @@ def draw_histogram(ax, run: RunData, summary: Summary, robots_hint: int) -> list
     ax.set_xticks(positions, labels)
     ax.set_ylim(0, max(10.0, max(heights, default=0) * 1.3))   # room for the note at the top
     ax.grid(axis="y", color="0.9", zorder=0)
-    ax.set_xlabel(f"state h:l (h robots last on high-value circuit {run.high_circuit})")
+    ax.set_xlabel(f"state h:l (h on circuit {run.high_circuit}, l on the other)")
     ax.set_ylabel("share of time [%]")
     return list(bars)
 
@@ -263,7 +293,9 @@ def _title(run: RunData) -> str:
     robots = len(run.tracks) or len(info.robots)
     seed = f", seed {run.seed}" if run.seed is not None else ""
     cut = ", truncated recording" if not info.complete else ""
-    return f"{Path(info.path).name}: {robots} robots, {_duration(info.duration_s)} simulated{seed}{cut}"
+    kind = CONTROLLER_NAMES.get(run.controllers[0], run.controllers[0]) + " " if len(run.controllers) == 1 else ""
+    return (f"{robots} {kind}robots, {_duration(info.duration_s)} simulated{seed}{cut} "
+            f"({Path(info.path).name})")
 
 
 def _duration(seconds: float) -> str:
@@ -274,8 +306,9 @@ def _duration(seconds: float) -> str:
     return f"{seconds:.0f} s"
 
 
-def _window_text(summary: Summary, start_s: float, end_s: float | None) -> str:
-    window = f"shares of {sum(summary.state_seconds.values()):.0f} s, from {start_s:g} s" + (
+def _window_text(summary: Summary, start_s: float, end_s: float | None, high: int = 1) -> str:
+    window = (f"h:l: h robots whose last target was on\nthe high-value circuit {high}, l on the low one\n"
+              f"shares of {sum(summary.state_seconds.values()):.0f} s, from {start_s:g} s") + (
         f" to {end_s:g} s" if end_s is not None else " to the end")
     unassigned = summary.state_seconds.get("unassigned", 0.0)
     note = f"\nnot counted: {unassigned:.0f} s before every robot\nhad reached a target" if unassigned else ""
@@ -293,10 +326,10 @@ def _figure(width: float, height: float):
 
 
 def render_picture(run: RunData, output: Path, start_s: float = 0.0, end_s: float | None = None,
-                   dpi: int = 150) -> None:
+                   dpi: int = PICTURE_DPI) -> None:
     from matplotlib.collections import LineCollection
 
-    fig, arena, histogram = _figure(14, 6.4)
+    fig, arena, histogram = _figure(*PICTURE_INCHES)
     draw_arena(arena, run)
     samples = sum(len(track.t) for track in run.tracks.values())
     alpha = 0.8 if samples < 1500 else 0.55 if samples < 15000 else 0.35   # dense runs stay readable
@@ -307,26 +340,42 @@ def render_picture(run: RunData, output: Path, start_s: float = 0.0, end_s: floa
         arena.plot(track.x[0], track.y[0], marker="o", markersize=7, markerfacecolor="white",
                    markeredgecolor="black", zorder=7)
         _robot_body(arena, run, track.x[-1], track.y[-1], track.theta[-1], track.circuit[-1], robot)
-    arena.legend(handles=_legend_handles(run), loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=4,
+    arena.legend(handles=_legend_handles(run), loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=3,
                  fontsize=8.5, frameon=False)
     arena.set_title("Trajectories (ground truth, coloured by the circuit of the last target reached)",
                     fontsize=11)
     summary = summarize(run.events, start_s=start_s, end_s=end_s)
     draw_histogram(histogram, run, summary, len(run.tracks))
     histogram.set_title("Time per state h:l", fontsize=11)
-    histogram.annotate(_window_text(summary, start_s, end_s), (0.02, 0.98), xycoords="axes fraction", va="top",
+    histogram.annotate(_window_text(summary, start_s, end_s, run.high_circuit), (0.02, 0.98), xycoords="axes fraction", va="top",
                        fontsize=8, color="0.3", wrap=True)
     fig.suptitle(_title(run), fontsize=13, fontweight="bold")
     if not run.scenario_recorded:
         fig.text(0.01, 0.01, "arena: the paper's default (no world config in this recording)", fontsize=8,
                  color="tab:red")
-    fig.savefig(output, dpi=dpi)
+    save_picture(fig, output, dpi)
+
+
+def save_picture(fig, output: Path, dpi: int) -> None:
+    """Save a figure; a PNG with a palette of PNG_COLOURS (a quarter of the bytes, the same look)."""
+    if output.suffix.lower() != ".png":
+        fig.savefig(output, dpi=dpi)
+        return
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    with Image.open(buffer) as image:
+        palette = image.convert("RGB").quantize(PNG_COLOURS, method=Image.Quantize.MEDIANCUT,
+                                                dither=Image.Dither.NONE)
+    palette.save(output, format="PNG", optimize=True)
 
 
 def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0, fps: float = 8.0,
                      trail_s: float = 60.0, dpi: int = 80) -> int:
-    """A GIF of the robots moving, with the time shares so far; returns the number of frames."""
-    from matplotlib.animation import PillowWriter
+    """A GIF or MP4 (by the suffix) of the robots moving, with the time shares so far; returns the frame count."""
     from matplotlib.collections import LineCollection
 
     info = run.info
@@ -349,7 +398,7 @@ def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0,
     robots_hint = max(1, len(run.tracks))
     trails = LineCollection([], linewidths=1.2, alpha=0.6, zorder=5)
     arena.add_collection(trails)
-    writer = PillowWriter(fps=fps)
+    writer = animation_writer(output, fps)
     dynamic: list = []
     with writer.saving(fig, str(output), dpi):
         for t in times:
@@ -386,6 +435,29 @@ def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0,
     return len(times)
 
 
+def animation_writer(output: Path, fps: float):
+    """Pillow for a GIF; for an MP4 ffmpeg (H.264), the binary of the imageio-ffmpeg package or one on PATH."""
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+
+    if output.suffix.lower() != ".mp4":
+        return PillowWriter(fps=fps)
+    import matplotlib
+
+    matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg_binary()
+    # yuv420p: the pixel format every player decodes; it needs even sizes, which the pad filter makes.
+    return FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p",
+                                                              "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+
+
+def ffmpeg_binary() -> str | None:
+    try:
+        import imageio_ffmpeg
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):
+        import shutil
+        return shutil.which("ffmpeg")
+
+
 def _state_now(circuits: dict[str, int], high: int) -> str | None:
     """h:l of the robots present, once each has reached a target."""
     if not circuits or 0 in circuits.values():
@@ -407,30 +479,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", type=Path, help="the .mcap recording to draw")
     parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
                         help="the picture to write: .png (default: next to the recording), .svg or .pdf; "
-                             "with --animate a .gif")
+                             "with --animate a .gif or .mp4")
     parser.add_argument("--animate", action="store_true",
-                        help="write a GIF of the robots moving instead of the picture (needs Pillow)")
+                        help="write an animation of the robots moving instead of the picture: a GIF, or an MP4 "
+                             "(H.264, with the ffmpeg of the imageio-ffmpeg package)")
     parser.add_argument("--frames-per-minute", type=positive_float, default=6.0, metavar="N",
                         help=f"with --animate: frames per simulated minute (default: 6; at most {MAX_FRAMES} "
                              "frames in all)")
     parser.add_argument("--fps", type=positive_float, default=8.0,
-                        help="with --animate: GIF frames per second of playback (default: 8)")
+                        help="with --animate: frames per second of playback (default: 8)")
     parser.add_argument("--start", type=float, default=0.0, metavar="SECONDS",
                         help="time shares from this simulated second, e.g. the end of convergence (default: 0)")
     parser.add_argument("--end", type=float, default=None, metavar="SECONDS",
                         help="time shares up to this simulated second (default: the end)")
-    parser.add_argument("--dpi", type=int, default=None, help="resolution (default: 150 for pictures, 80 for GIFs)")
+    parser.add_argument("--dpi", type=int, default=None,
+                        help=f"resolution (default: {PICTURE_DPI} for pictures, 80 for animations)")
 
 
 def cmd_render(args) -> int:
     from tools.cli import UsageError
 
     suffix = ".gif" if args.animate else ".png"
+    if args.output is None and not args.recording.name:   # '', '.' or '/': no name to derive the output from
+        raise UsageError(f"{str(args.recording) or repr('')} is not a recording file")
     output = args.output or args.recording.with_suffix(suffix)
-    if args.animate and output.suffix.lower() != ".gif":
-        raise UsageError(f"with --animate the output is a GIF: name it .gif, not {output.name}")
+    if args.animate and output.suffix.lower() not in ANIMATION_SUFFIXES:
+        raise UsageError(f"with --animate the output is a GIF or an MP4: name it .gif or .mp4, not {output.name}")
     if not args.animate and output.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise UsageError(f"the output {output.name} should end in .png, .svg or .pdf (or use --animate and .gif)")
+        raise UsageError(f"the output {output.name} should end in .png, .svg or .pdf (or use --animate and .gif "
+                         f"or .mp4)")
+    if args.dpi is not None and not 10 <= args.dpi <= 1200:
+        raise UsageError(f"--dpi must be between 10 and 1200, got {args.dpi}")
+    if args.animate and output.suffix.lower() == ".mp4" and ffmpeg_binary() is None:
+        raise UsageError("an MP4 needs ffmpeg: .venv/bin/pip install imageio-ffmpeg")
     if output.is_dir() or not output.parent.is_dir():
         raise UsageError(f"cannot write {output}: {'a directory' if output.is_dir() else 'no such directory'}")
     if args.end is not None and args.end <= args.start:
@@ -456,7 +537,7 @@ def cmd_render(args) -> int:
             frames = render_animation(run, output, args.frames_per_minute, args.fps, dpi=args.dpi or 80)
             print(f"vchain render: wrote {output} ({frames} frames, {len(run.tracks)} robots)")
         else:
-            render_picture(run, output, args.start, args.end, dpi=args.dpi or 150)
+            render_picture(run, output, args.start, args.end, dpi=args.dpi or PICTURE_DPI)
             print(f"vchain render: wrote {output}")
     except OSError as exc:
         raise UsageError(f"cannot write {output}: {exc.strerror or exc}") from None

@@ -1,16 +1,12 @@
 """Real recordings for the tests of the recording tools: short in-process runs written by the RecordingWriter."""
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 from tools.inproc import default_agents, run_inproc
 from tools.recorder import RecordingWriter, world_config_payload
 from world import protocol as wire
 from world.protocol.scenario import Scenario
-
-PYTHON = sys.executable
 
 
 def make_recording(path: Path, robots: int = 2, sim_seconds: float = 60.0, seed: int = 1,
@@ -24,19 +20,6 @@ def make_recording(path: Path, robots: int = 2, sim_seconds: float = 60.0, seed:
         run_inproc(scenario, default_agents(robots, seed=seed), seed, sim_seconds, namespace, sink=writer.write,
                    on_tick=on_tick)
     return writer
-
-
-def vchain(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([PYTHON, "-m", "tools", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, stdin=subprocess.DEVNULL, **kwargs)
-
-
-def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
-    lines = result.stderr.strip().splitlines()
-    assert result.returncode == 2, result.stderr
-    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def cut_mid_chunk(source: Path, target: Path, fraction: float = 0.6) -> int:

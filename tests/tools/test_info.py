@@ -17,14 +17,16 @@ from tools.info import inspect, recover
 from tools.recorder import TruncatedRecordingWarning, read_recording
 from world import protocol as wire
 
-from .recordings import PYTHON, assert_one_line_error, cut_mid_chunk, make_recording, vchain
+from tests.processes import PYTHON, assert_one_line_error, vchain
+
+from .recordings import cut_mid_chunk, make_recording
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> tuple[Path, dict[str, int]]:
     path = tmp_path_factory.mktemp("info") / "run.mcap"
     writer = make_recording(path, robots=2, sim_seconds=60.0)
-    return path, dict(writer.counts)
+    return path, {**writer.counts, **getattr(writer, "foxglove_counts", {})}   # raw and Foxglove channels
 
 
 @pytest.fixture(scope="module")
@@ -184,3 +186,48 @@ def test_what_is_not_a_recording_is_refused_in_one_line(bad_files, kind, command
     extra = ["-o", tmp_path / "out.mcap"] if command == "recover" else []
     assert_one_line_error(vchain(command, path, *extra), fragment, str(path))
     assert not (tmp_path / "out.mcap").exists()
+
+
+# ---------------------------------------------------------------- one reader for info, render and analyze
+def test_info_render_and_analyze_read_the_run_through_one_reader(run, cut):
+    from tools.analysis import read_run
+    from tools.render import load
+
+    record = read_run(run[0], states=True)
+    info = inspect(run[0])
+    assert record.robots == info.robots == ["r0", "r1"]
+    assert (record.joins, record.removals, record.seed, record.finished) == (
+        info.joins, info.removals, info.seed, info.finished)
+    data = load(run[0])
+    assert data.events == record.events and sorted(data.tracks) == record.robots
+    assert data.scenario_recorded and record.config is not None and record.rejected == 0
+    assert len(record.states) == run[1]["vc/world/state"]
+    assert len(record.statuses) == run[1]["vc/robot/r0/status"] + run[1]["vc/robot/r1/status"]
+    # A cut file through the scanning path of info gives what the reader reads up to the break.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TruncatedRecordingWarning)
+        partial = read_run(cut)
+    assert inspect(cut).joins == partial.joins and partial.events == record.events[:len(partial.events)]
+
+
+def test_analyze_json_counts_every_completed_traversal_of_every_robot(run):
+    result = vchain("analyze", "--json", run[0])
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout)
+    arrivals = sum(out["pickups"].values()) + sum(out["deliveries"].values())
+    interference = out["interference"]
+    assert set(interference) <= {"1", "2"} and interference
+    # each arrival ends one traversal that began at a decision, so traversals = arrivals
+    assert sum(c["traversals"] for c in interference.values()) == arrivals
+    for cell in interference.values():
+        assert cell["per_traversal"] == pytest.approx(cell["avoidances"] / cell["traversals"])
+    assert out["chains"]["min_stay"] == 3 and out["chains"]["disruptions"] == []
+    text = vchain("analyze", run[0]).stdout
+    assert "avoidances per traversal" in text and "2 robots joined at 0.0 s: r0, r1" in text
+    assert "no breakdown, later join or value change" in text
+
+
+def test_bad_analyze_options_exit_2_in_one_line(run):
+    assert_one_line_error(vchain("analyze", run[0], "--start", "30", "--end", "10"), "--end 10 must come after")
+    assert_one_line_error(vchain("analyze", run[0], "--min-stay", "0"), "--min-stay")
+    assert_one_line_error(vchain("analyze", run[0], "--chain-window", "-5"), "--chain-window")

@@ -10,6 +10,7 @@ import threading
 import time
 import uuid
 import warnings
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -18,7 +19,10 @@ from tools.recorder import TruncatedRecordingWarning, read_recording
 from tools.session import free_port, open_session, session_config
 from world import protocol as wire
 
-from .recordings import PYTHON, assert_one_line_error, cut_mid_chunk, make_recording, vchain
+from tests.processes import assert_one_line_error, start as start_process, vchain, wait_until
+from tests.processes import processes  # noqa: F401  (a fixture)
+
+from .recordings import cut_mid_chunk, make_recording
 
 pytestmark = pytest.mark.integration
 
@@ -30,42 +34,22 @@ def run(tmp_path_factory) -> Path:
     return path
 
 
-def start(*args) -> subprocess.Popen:
-    return subprocess.Popen([PYTHON, "-m", "tools", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-
-
-@pytest.fixture
-def processes():
-    started: list[subprocess.Popen] = []
-    yield started
-    for proc in started:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait(10)
+start = partial(start_process, text=True)
 
 
 def tokens(session, key: str) -> set[str]:
     return {str(reply.ok.key_expr) for reply in session.liveliness().get(key, timeout=2.0) if reply.ok is not None}
 
 
-def wait_for(predicate, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
 def payloads_by_key(path: Path, namespace: str) -> dict[str, list[bytes]]:
-    """Payloads per key, keys relative to the namespace."""
+    """Payloads per key of the raw channels, keys relative to the namespace (the Foxglove channels, named
+    /..., are drawn from the raw ones by the recorder and are not replayed)."""
     grouped: dict[str, list[bytes]] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TruncatedRecordingWarning)
         for topic, _, payload in read_recording(path):
+            if topic.startswith("/"):
+                continue
             assert topic.startswith(namespace + "/"), topic
             grouped.setdefault(topic[len(namespace) + 1:], []).append(payload)
     return grouped
@@ -86,7 +70,7 @@ def test_a_replay_into_a_fresh_namespace_records_the_same_payloads_per_key(run, 
                                      "--wait-recorder", "--rate", "25"))
     with open_session(session_config("client", connect=[endpoint]), 15.0) as session:
         # Before anything is played, the replay looks like a live world to tools that wait for one.
-        wait_for(lambda: tokens(session, keys.alive_world), 15, "the world's token")
+        wait_until(lambda: tokens(session, keys.alive_world), 15, "the world's token")
         assert tokens(session, keys.alive_robots) == {keys.alive_robot("r0"), keys.alive_robot("r1")}
         replies = [r.ok.payload.to_bytes() for r in session.get(keys.config, timeout=5.0) if r.ok is not None]
         assert replies == payloads_by_key(run, "vc")["world/config"]
@@ -123,7 +107,7 @@ def test_topics_offset_rate_and_pause_on_a_cut_recording(run, tmp_path, processe
         with lock:
             received.append((str(sample.key_expr), sample.payload.to_bytes()))
     with open_session(session_config("client", connect=[endpoint]), 15.0) as session:
-        wait_for(lambda: tokens(session, keys.alive_world), 15, "the world's token")
+        wait_until(lambda: tokens(session, keys.alive_world), 15, "the world's token")
         session.declare_subscriber(keys.everything, on_sample)
         token = session.liveliness().declare_token(keys.alive_recorder)   # after the subscriber: in order
         time.sleep(1.0)
@@ -180,7 +164,7 @@ def test_the_recorder_records_the_config_of_a_world_that_comes_later(tmp_path, p
     output = tmp_path / "late.mcap"
     with open_session(session_config("router", listen=[endpoint])) as router:
         processes.append(recorder := start("record", "-o", output, "--namespace", namespace, "--connect", endpoint))
-        wait_for(lambda: tokens(router, keys.alive_recorder), 20, "the recorder")   # it gave up asking
+        wait_until(lambda: tokens(router, keys.alive_recorder), 20, "the recorder")   # it gave up asking
         router.declare_queryable(keys.config, lambda query: query.reply(keys.config, config))
         world = router.liveliness().declare_token(keys.alive_world)
         deadline = time.monotonic() + 10

@@ -1,5 +1,5 @@
 """`vchain render` on real recordings: a PNG of sensible size with the arena, the trajectories and the time per
-state; a GIF with a frame per 10 simulated seconds; and one-line refusals."""
+state; a GIF and an MP4 with a frame per 10 simulated seconds; the trajectories' colours; and one-line refusals."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,7 +10,9 @@ from PIL import Image
 
 from tools.render import CIRCUIT_COLOURS, load
 
-from .recordings import assert_one_line_error, cut_mid_chunk, make_recording, vchain
+from tests.processes import assert_one_line_error, vchain
+
+from .recordings import cut_mid_chunk, make_recording
 
 
 @pytest.fixture(scope="module")
@@ -90,3 +92,42 @@ def test_bad_render_requests_exit_2_in_one_line(run, tmp_path):
     assert_one_line_error(vchain("render", run, "--animate", "-o", tmp_path / "x.png"), "GIF")
     assert_one_line_error(vchain("render", run, "-o", tmp_path / "x.jpg"), ".png")
     assert_one_line_error(vchain("render", run, "-o", tmp_path / "no" / "x.png"), "no such directory")
+
+
+def test_render_animate_writes_an_mp4_of_h264_frames(run, tmp_path):
+    import imageio_ffmpeg
+
+    from tools.render import render_animation
+
+    output = tmp_path / "run.mp4"
+    frames = render_animation(load(run), output, frames_per_minute=6)
+    assert frames == 10 and output.read_bytes()[4:8] == b"ftyp"   # an MP4 container
+    assert imageio_ffmpeg.count_frames_and_secs(str(output))[0] == 10
+
+
+def test_the_picture_is_a_palette_png_under_300_kb(run, tmp_path):
+    from tools.render import render_picture
+
+    output = tmp_path / "run.png"
+    render_picture(load(run), output)
+    with Image.open(output) as image:
+        assert image.mode == "P" and image.size == (2100, 980)
+    assert 50_000 < output.stat().st_size < 300_000
+
+
+def test_tracks_take_the_circuit_of_the_last_target_at_each_pose():
+    from tools.analysis import RunRecord
+    from tools.render import tracks_of
+    from world.protocol import ArrivalEvent, JoinEvent, RemovalEvent, WorldState
+
+    S = 1_000_000_000
+
+    def state(t: float, x: float) -> WorldState:
+        return WorldState(int(t * S), int(t * 10), ("r0",), ((x, 1.0, 0.0),), (False,), (0,), (17.0, 14.0))
+
+    record = RunRecord(events=[JoinEvent(0, "r0", (0.5, 1.0, 0.0)), ArrivalEvent(1 * S, "r0", 2, 2, False, 14.0),
+                               ArrivalEvent(2 * S, "r0", 1, 1, True, 17.0), RemovalEvent(3 * S, "r0", "killed")],
+                       states=[state(t, t) for t in (0.5, 1.0, 1.5, 2.5, 3.5)])
+    track = tracks_of(record)["r0"]
+    assert track.t == [0.0, 0.5, 1.0, 1.5, 2.5, 3.5] and track.x[0] == 0.5
+    assert track.circuit == [0, 0, 2, 2, 1, 0]   # an arrival colours the pose at its own tick
