@@ -18,11 +18,19 @@ class UsageError(Exception):
     """Bad input from the user: reported as one line with exit status 2."""
 
 
+# Every character str.splitlines() breaks at, shown escaped: user input (a file name) cannot split an error line.
+_LINE_BREAKS = {ord(c): repr(c)[1:-1] for c in "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
+def one_line(text: str) -> str:
+    return str(text).translate(_LINE_BREAKS)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line on stderr and exit status 2."""
 
     def error(self, message: str):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)}\n")
 
 
 def positive_float(text: str) -> float:
@@ -75,6 +83,25 @@ def endpoint(text: str) -> str:
     return text
 
 
+def zenoh_config_file(text: str) -> Path:
+    """A Zenoh json5 config file that loads (checked at parse time, so a bad one is a usage error)."""
+    from tools.session import ConfigFileError, load_config_file
+
+    if "{id}" not in text:   # a per-robot path is checked once expanded, by the agent
+        try:
+            load_config_file(text)
+        except ConfigFileError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return Path(text)
+
+
+def add_zenoh_config(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--zenoh-config", type=zenoh_config_file, default=None, metavar="FILE",
+                        help="Zenoh json5 config file (authentication, access control, TLS, ...); mode, scouting "
+                             "and the agent's lease are set on top of it, and --listen/--connect replace its "
+                             "endpoints (see deploy/README.md); for agents, {id} in the path is the robot id")
+
+
 def add_network(parser: argparse.ArgumentParser, listen: bool = False) -> None:
     parser.add_argument("--namespace", type=namespace, default=wire.DEFAULT_NAMESPACE,
                         help="prefix of every key, so that two runs never cross (default: %(default)s)")
@@ -83,6 +110,7 @@ def add_network(parser: argparse.ArgumentParser, listen: bool = False) -> None:
     if listen:
         parser.add_argument("--listen", type=endpoint, action="append", default=None, metavar="ENDPOINT",
                             help="Zenoh endpoint the world listens on (default: tcp/127.0.0.1:7447)")
+    add_zenoh_config(parser)
 
 
 def add_duration(parser: argparse.ArgumentParser, default_seconds: float) -> None:
@@ -147,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--seed", type=int, default=0, help="random seed (combined with the id)")
     agent.add_argument("--qtable", type=Path, help="start from this Q-table file")
     agent.add_argument("--save-qtable", type=Path, help="save the Q-table here on exit, SIGTERM and every 30 s")
+    agent.add_argument("--save-every", type=positive_float, default=30.0, metavar="SECONDS",
+                       help="with --save-qtable: seconds between periodic saves (default: %(default)s)")
     agent.add_argument("--exit-on-world-loss", action="store_true",
                        help="exit with status 3 when the world disappears, instead of waiting for it")
     add_network(agent)
@@ -158,12 +188,15 @@ def build_parser() -> argparse.ArgumentParser:
     record = commands.add_parser("record", help="record the namespace to MCAP", add_help=False)
     record.add_argument("rest", nargs=argparse.REMAINDER)
 
-    analyze = commands.add_parser("analyze", help="summary of an MCAP recording",
-                                  description="Time in each h:l state, deliveries, performance, events.")
-    analyze.add_argument("recording", type=Path)
-    analyze.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    analyze.add_argument("--start", type=float, default=0.0, help="analyse from this simulated second")
-    analyze.add_argument("--end", type=float, default=None, help="analyse up to this simulated second")
+    from tools import view
+    view.add_arguments(commands.add_parser(
+        "view", help="watch a running simulation live in the Foxglove app (WebSocket bridge)",
+        description=view.DESCRIPTION))
+
+    from tools import analysis
+    analysis.add_arguments(commands.add_parser(
+        "analyze", help="summary of an MCAP recording: states, deliveries, interference, vacancy chains",
+        description=analysis.DESCRIPTION))
 
     from tools import info as recording_tools
     recording_tools.add_commands(commands)   # info, recover, play, render: recordings
@@ -173,11 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
     values.add_argument("assignments", nargs="+", metavar="circuitN=VALUE")
     add_network(values)
 
+    from tools import bench as benchmark
     bench = commands.add_parser("bench", help="ticks per second and real-time factor on this machine",
-                                description="Six robots in-process and over Zenoh lockstep (agents as processes).")
-    bench.add_argument("--sim-seconds", type=positive_float, default=300.0,
-                       help="simulated seconds per configuration (default: %(default)s)")
-    bench.add_argument("--json", action="store_true", help="one JSON record per configuration")
+                                description="Ticks per second and real-time factor in-process, over Zenoh lockstep "
+                                "(agents as processes) and on the bare Zenoh lockstep floor for several robot counts; "
+                                "recorder throughput; an agent's peak memory. Progress on stderr.")
+    benchmark.add_arguments(bench)
 
     from tools import experiments
     experiment = commands.add_parser("experiment", help="the paper's experiments (6.1-6.4) in parallel, with report",
@@ -227,36 +261,46 @@ def load_scenario(args):
 
 def cmd_world(args) -> int:
     from world import node
-    from tools.session import tcp_port_in_use
+    from tools.session import resolve_endpoints, tcp_port_in_use
 
     scenario = load_scenario(args)
-    listen = tuple(args.listen or ["tcp/127.0.0.1:7447"])
+    listen = tuple(resolve_endpoints(args.listen, args.zenoh_config, "listen", "router"))
     for ep in listen:
         if tcp_port_in_use(ep):
             raise UsageError(f"cannot listen on {ep}: the port is in use")
     options = node.WorldOptions(scenario=scenario, seed=args.seed, namespace=args.namespace, listen=listen,
                                 connect=tuple(args.connect or ()), clock=args.clock, speed=args.speed,
                                 sim_seconds=sim_seconds(args, 3600.0), robots=args.robots,
-                                wait_recorder=args.wait_recorder)
+                                wait_recorder=args.wait_recorder, zenoh_config=args.zenoh_config)
     stop = stop_on_signals()
     loop = node.run(options, stop)
     print(json.dumps({"ticks": loop.world.tick, "robots": loop.world.robot_ids, "rejected": loop.rejects.total,
-                      "published": sum(loop.published.values())}), file=sys.stderr)
+                      "published": sum(loop.published.values()), "published_by_key": loop.published,
+                      "rejected_by_reason": loop.rejects.by_reason()}), file=sys.stderr)
     return 0
 
 
 def cmd_agent(args) -> int:
     from robot_agent import node
     from robot_agent.policies import QTableError
+    from tools.session import ConfigFileError, load_config_file, per_robot_config, resolve_endpoints
 
+    zenoh_config = per_robot_config(args.zenoh_config, args.id)
+    if zenoh_config is not None:
+        try:
+            load_config_file(zenoh_config)
+        except ConfigFileError as exc:
+            raise UsageError(f"--zenoh-config {exc}") from None
     if args.qtable is not None and not args.qtable.is_file():
         raise UsageError(f"{args.qtable}: no such Q-table file")
     if args.save_qtable is not None and not args.save_qtable.parent.is_dir():
         raise UsageError(f"{args.save_qtable.parent}: no such directory for --save-qtable")
     options = node.AgentOptions(
-        robot_id=args.id, namespace=args.namespace, connect=tuple(args.connect or ["tcp/127.0.0.1:7447"]),
+        robot_id=args.id, namespace=args.namespace,
+        connect=tuple(resolve_endpoints(args.connect, zenoh_config, "connect", "client")),
         controller=args.controller, circuit=args.circuit, seed=args.seed, qtable=args.qtable,
-        save_qtable=args.save_qtable, wait_seconds=args.wait, exit_on_world_loss=args.exit_on_world_loss)
+        save_qtable=args.save_qtable, wait_seconds=args.wait, exit_on_world_loss=args.exit_on_world_loss,
+        zenoh_config=zenoh_config, save_every_seconds=args.save_every)
     stop = stop_on_signals()
     try:
         return node.run(options, stop)
@@ -267,25 +311,16 @@ def cmd_agent(args) -> int:
 
 
 def cmd_analyze(args) -> int:
-    from tools.recorder import RecordingError
-    from tools.analysis import format_table, read_events, summarize
-
-    from tools.info import truncation_reported
-    try:
-        with truncation_reported("vchain analyze"):   # a cut file: one warning line, then its summary
-            events = read_events(args.recording)
-    except RecordingError as exc:
-        raise UsageError(str(exc)) from None
-    summary = summarize(events, start_s=args.start, end_s=args.end)
-    print(json.dumps(summary.to_json(), indent=1) if args.json else format_table(summary))
-    return 0
+    from tools import analysis
+    return analysis.cmd_analyze(args)
 
 
 def cmd_set_values(args) -> int:
-    from tools.session import SessionError, open_session, session_config
+    from tools.session import open_session, resolve_endpoints, session_config
 
     keys = wire.Keys(args.namespace)
-    config = session_config("client", connect=list(args.connect or ["tcp/127.0.0.1:7447"]))
+    connect = resolve_endpoints(args.connect, args.zenoh_config, "connect", "client")
+    config = session_config("client", connect=connect, config_file=args.zenoh_config)
     with open_session(config, 5.0) as session:
         circuits = None
         for reply in session.get(keys.config, timeout=5.0):
@@ -333,10 +368,14 @@ def main(argv: list[str] | None = None) -> int:
                 "experiment": experiments.cmd_experiment, "calibrate": calibrate.cmd_calibrate}
     from tools import info as recording_tools
     handlers.update(recording_tools.handlers())
+    from tools import view
+    handlers["view"] = view.cmd_view
+    from tools import recorder   # `vchain --log-level X record ...`: the recorder parses the rest itself
+    handlers["record"] = lambda args: recorder.main(args.rest)
     try:
         return handlers[args.command](args)
     except (UsageError, SessionError) as exc:
-        print(f"vchain {args.command}: error: {exc}", file=sys.stderr)
+        print(f"vchain {args.command}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130

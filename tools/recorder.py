@@ -1,5 +1,6 @@
 """The MCAP recorder: logs every message of one run (`<ns>/**`) byte for byte, one channel per key,
-with JSON Schemas named after the protocol types and log times on one simulated-time clock."""
+with JSON Schemas named after the protocol types and log times on one simulated-time clock; beside them,
+JSON channels that Foxglove shows as they are (tools/foxglove.py)."""
 from __future__ import annotations
 
 import argparse
@@ -23,7 +24,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from tools.session import DEFAULT_ENDPOINT, SessionError, open_session, session_config
+from tools import foxglove
+from tools.session import DEFAULT_ENDPOINT, SessionError, open_session, resolve_endpoints, session_config
 from world import protocol
 from world.protocol import DEFAULT_NAMESPACE, Keys, ProtocolError
 
@@ -94,14 +96,22 @@ def json_schema(message_cls: type) -> dict:
 
 # ---------------------------------------------------------------- writing
 class RecordingWriter:
-    """An MCAP file of raw payloads, one msgpack channel per key, flushed often enough to survive kill -9."""
+    """An MCAP file of raw payloads, one msgpack channel per key, flushed often enough to survive kill -9.
+
+    With `foxglove` (the default) it also writes the Foxglove channels built from those payloads (scene,
+    lasers, transforms, plottable values: tools/foxglove.py) as JSON channels; `counts` counts raw payloads
+    only, `foxglove_counts` those.
+    """
 
     def __init__(self, path: Path | str, *, flush_every: int = FLUSH_EVERY_MESSAGES,
                  flush_interval: float = FLUSH_INTERVAL_SECONDS, chunk_size: int = CHUNK_SIZE_BYTES,
-                 compression: CompressionType = CompressionType.ZSTD, metadata: dict[str, str] | None = None):
+                 compression: CompressionType = CompressionType.ZSTD, metadata: dict[str, str] | None = None,
+                 foxglove: bool = True):
         self.path = Path(path)
         self.counts: dict[str, int] = {}
+        self.foxglove_counts: dict[str, int] = {}
         self.undecodable = 0
+        self._foxglove = foxglove_channels() if foxglove else None
         self._flush_every = flush_every
         self._flush_interval = flush_interval
         self._file = open(self.path, "wb")
@@ -142,7 +152,36 @@ class RecordingWriter:
                                publish_time=log_time, sequence=sequence & 0xFFFFFFFF)
         self.counts[key] = sequence + 1
         self._unflushed += 1
+        if self._foxglove is not None and message_cls is not None:
+            for message in self._foxglove.feed(key, payload, (message_cls, stamp_ns)):
+                self._write_foxglove(message)
         self.maybe_flush()
+
+    @property
+    def foxglove_rejected(self) -> int:
+        """Payloads that decoded as messages but could not be turned into Foxglove messages (skipped)."""
+        return self._foxglove.rejected if self._foxglove is not None else 0
+
+    def _write_foxglove(self, message: foxglove.FoxgloveMessage) -> None:
+        channel_id = self._channels.get(message.topic)
+        if channel_id is None:
+            # Foxglove topics start with '/', the raw keys never do (Zenoh keys cannot), so they cannot clash.
+            channel_id = self._mcap.register_channel(message.topic, MessageEncoding.JSON,
+                                                     self._foxglove_schema_for(message.schema))
+            self._channels[message.topic] = channel_id
+        log_time = min(max(message.log_time_ns, 0), _MAX_LOG_TIME)
+        sequence = self.foxglove_counts.get(message.topic, 0)
+        self._mcap.add_message(channel_id, log_time=log_time, data=foxglove.to_json_bytes(message.message),
+                               publish_time=log_time, sequence=sequence & 0xFFFFFFFF)
+        self.foxglove_counts[message.topic] = sequence + 1
+        # Not counted in _unflushed: flushes (chunks) stay as many as without Foxglove; these are derived
+        # messages, and the next flush, at most a second later, takes them along.
+
+    def _foxglove_schema_for(self, name: str) -> int:
+        if name not in self._schemas:
+            data = json.dumps(foxglove.schema(name)).encode()
+            self._schemas[name] = self._mcap.register_schema(name, SchemaEncoding.JSONSchema, data)
+        return self._schemas[name]
 
     def maybe_flush(self) -> None:
         """Flush when enough messages or enough time went by; call it also while idle."""
@@ -188,8 +227,13 @@ class RecordingWriter:
         return self._schemas[name]
 
 
+def foxglove_channels() -> foxglove.FoxgloveChannels:
+    """The Foxglove channel builder of a recording (and of `vchain view`): this recorder's one epoch."""
+    return foxglove.FoxgloveChannels(RECORDING_EPOCH_NS)
+
+
 # ---------------------------------------------------------------- recording from Zenoh
-def _enqueue_into(inbox: queue.Queue) -> Callable[[Any], None]:
+def enqueue_into(inbox: queue.Queue) -> Callable[[Any], None]:
     import zenoh
 
     def on_sample(sample) -> None:
@@ -252,10 +296,13 @@ def query_world_config(session, keys: Keys, wait_seconds: float) -> bytes | None
         time.sleep(0.05)
 
 
-class _ConfigCapture:
-    """The world's config, written once to `<ns>/world/config`: at the start, or when a world appears later."""
+class ConfigCapture:
+    """The world's config, written once to `<ns>/world/config`: at the start, or when a world appears later.
 
-    def __init__(self, session, keys: Keys, writer: RecordingWriter):
+    `writer` is anything with write(key, payload): the recording, or `vchain view`'s bridge.
+    """
+
+    def __init__(self, session, keys: Keys, writer):
         self.session, self.keys, self.writer = session, keys, writer
         self.done = False
         self.world_seen = threading.Event()
@@ -280,8 +327,12 @@ class _ConfigCapture:
 
 
 def record(output: Path, namespace: str, connect: list[str], stop: threading.Event,
-           wait_seconds: float = 30.0, on_ready: Callable[[], None] | None = None) -> dict[str, int]:
+           wait_seconds: float = 30.0, on_ready: Callable[[], None] | None = None,
+           zenoh_config: Path | None = None, foxglove: bool = True,
+           on_finish: Callable[[RecordingWriter], None] | None = None) -> dict[str, int]:
     """Record `<namespace>/**` into `output` until `stop` is set; returns messages per key.
+
+    With `foxglove`, the Foxglove channels are written beside the raw ones; `on_finish` sees the finished writer.
 
     The world's config (its answer on `<ns>/world/config`, which is a queryable, not a publication) is
     recorded first on that key, so a recording describes its arena; without a world it is recorded when one
@@ -290,10 +341,11 @@ def record(output: Path, namespace: str, connect: list[str], stop: threading.Eve
     """
     keys = Keys(namespace)
     inbox: queue.Queue = queue.Queue()
-    with open_session(session_config("client", connect=connect), wait_seconds) as session:
-        with RecordingWriter(output, metadata={"namespace": namespace}) as writer:
-            subscriber = session.declare_subscriber(keys.everything, _enqueue_into(inbox))
-            config = _ConfigCapture(session, keys, writer)
+    config = session_config("client", connect=connect, config_file=zenoh_config)
+    with open_session(config, wait_seconds) as session:
+        with RecordingWriter(output, metadata={"namespace": namespace}, foxglove=foxglove) as writer:
+            subscriber = session.declare_subscriber(keys.everything, enqueue_into(inbox))
+            config = ConfigCapture(session, keys, writer)
             config.capture(CONFIG_WAIT_SECONDS)   # before the world starts: it waits for our token
             world_watch = session.liveliness().declare_subscriber(keys.alive_world, config.on_world_liveliness)
             # Only now announce ourselves: the world waits for this token before stepping.
@@ -308,6 +360,8 @@ def record(output: Path, namespace: str, connect: list[str], stop: threading.Eve
                 _write_until_quiet(inbox, writer)
                 subscriber.undeclare()
                 _write_pending(inbox, writer, wait=0)
+    if on_finish is not None:
+        on_finish(writer)
     return dict(writer.counts)
 
 
@@ -462,7 +516,12 @@ def _parser() -> argparse.ArgumentParser:
                     "time. The world waits for this recorder before it starts. Stop with Ctrl-C (SIGINT) "
                     "or SIGTERM; the file is flushed every second, so even a killed recorder leaves a "
                     "readable file (`vchain recover` makes it indexed again). The world's config (its "
-                    "answer on <namespace>/world/config) is recorded first, so a recording describes its arena.")
+                    "answer on <namespace>/world/config) is recorded first, so a recording describes its arena. "
+                    "Beside the raw channels it writes JSON channels that the Foxglove app shows without "
+                    "plugins: /arena and /scene (foxglove.SceneUpdate: walls, beacons, robots coloured by the "
+                    "circuit of their last target), /robot/<id>/laser (foxglove.LaserScan), /tf "
+                    "(foxglove.FrameTransforms), /robot/<id>/status and /group (Q-values, reward, avoidances, "
+                    "h:l state, performance: plottable).")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="FILE.mcap",
                         help="the MCAP file to write (overwritten if it exists)")
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE,
@@ -471,6 +530,10 @@ def _parser() -> argparse.ArgumentParser:
                         help=f"the world's Zenoh endpoint; repeatable (default: {DEFAULT_ENDPOINT})")
     parser.add_argument("--wait", type=float, default=30.0, metavar="SECONDS",
                         help="how long to wait for the world to come up (default: 30)")
+    parser.add_argument("--no-foxglove", dest="foxglove", action="store_false",
+                        help="write only the raw msgpack channels, not the Foxglove channels beside them")
+    from tools.cli import add_zenoh_config
+    add_zenoh_config(parser)
     return parser
 
 
@@ -500,10 +563,13 @@ def _install_stop_handlers(stop: threading.Event, recording: threading.Event) ->
     signal.signal(signal.SIGTERM, on_signal)
 
 
-def _summary(counts: dict[str, int], output: Path) -> str:
+def _summary(counts: dict[str, int], output: Path, foxglove_counts: dict[str, int] | None = None) -> str:
     per_key = ", ".join(f"{key} {count}" for key, count in sorted(counts.items()))
-    return f"vchain record: {sum(counts.values())} messages on {len(counts)} keys in {output}" + (
+    line = f"vchain record: {sum(counts.values())} messages on {len(counts)} keys in {output}" + (
         f" ({per_key})" if per_key else "")
+    if foxglove_counts is not None:
+        line += f"; Foxglove: {sum(foxglove_counts.values())} messages on {len(foxglove_counts)} channels"
+    return line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -512,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a bad argument (2), already reported
         return exc.code if isinstance(exc.code, int) else 2
-    args.connect = args.connect or [DEFAULT_ENDPOINT]
+    args.connect = resolve_endpoints(args.connect, args.zenoh_config, "connect", "client")
     problem = _argument_problem(args)
     if problem:
         print(f"{parser.prog}: error: {problem}", file=sys.stderr)
@@ -524,8 +590,10 @@ def main(argv: list[str] | None = None) -> int:
         recording.set()
         print(f"{parser.prog}: writing {args.output} ({args.namespace}/** from {', '.join(args.connect)})",
               file=sys.stderr)
+    finished: list[RecordingWriter] = []
     try:
-        counts = record(args.output, args.namespace, args.connect, stop, args.wait, on_ready=on_ready)
+        counts = record(args.output, args.namespace, args.connect, stop, args.wait, on_ready=on_ready,
+                        zenoh_config=args.zenoh_config, foxglove=args.foxglove, on_finish=finished.append)
     except SessionError as exc:
         reason = str(exc).split(" at /")[0].strip()  # Zenoh appends the Rust source location
         print(f"{parser.prog}: error: no Zenoh router at {', '.join(args.connect)} after {args.wait:g} s: {reason}",
@@ -537,7 +605,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{parser.prog}: interrupted before recording started", file=sys.stderr)
         return 130
-    print(_summary(counts, args.output), file=sys.stderr)
+    writer = finished[0]
+    if writer.foxglove_rejected:
+        print(f"{parser.prog}: {writer.foxglove_rejected} messages could not be shown in Foxglove (kept raw)",
+              file=sys.stderr)
+    print(_summary(counts, args.output, writer.foxglove_counts if args.foxglove else None), file=sys.stderr)
     return 0
 
 

@@ -154,14 +154,18 @@ def test_round_trip_keeps_every_payload_per_key_with_channels_schemas_and_log_ti
     with open(path, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
-        read_back = [(channel.topic, message.log_time, message.publish_time, message.data, schema, channel)
-                     for schema, channel, message in reader.iter_messages(log_time_order=False)]
+        everything = [(channel.topic, message.log_time, message.publish_time, message.data, schema, channel)
+                      for schema, channel, message in reader.iter_messages(log_time_order=False)]
+    # The Foxglove channels beside the raw ones (tested in their own tests below) start with '/'.
+    read_back = [item for item in everything if not item[0].startswith("/")]
+    foxglove_topics = {item[0] for item in everything if item[0].startswith("/")}
+    assert foxglove_topics == set(writer.foxglove_counts) and "/tf" in foxglove_topics
 
     assert len(read_back) == len(messages) == sum(writer.counts.values())
     assert by_key((topic, data) for topic, _, _, data, _, _ in read_back) == by_key(messages)
     assert writer.counts == {key: len(payloads) for key, payloads in by_key(messages).items()}
-    assert len(summary.channels) == len(writer.counts) == len({key for key, _ in messages})
-    assert summary.statistics.message_count == len(messages)
+    assert len(summary.channels) - len(foxglove_topics) == len(writer.counts) == len({key for key, _ in messages})
+    assert summary.statistics.message_count == len(messages) + sum(writer.foxglove_counts.values())
     assert [log for _, log, _, _, _, _ in read_back] == expected_log_times(messages)
     assert all(log == publish for _, log, publish, _, _, _ in read_back)
 
@@ -177,7 +181,7 @@ def test_round_trip_keeps_every_payload_per_key_with_channels_schemas_and_log_ti
     assert GARBAGE in by_key(messages)[Keys("rt").event("garbage")]
 
     # read_recording agrees with mcap's own reader, in file order, and sees a finished file.
-    assert read_all_strictly(path) == [(topic, log, data) for topic, log, _, data, _, _ in read_back]
+    assert read_all_strictly(path) == [(topic, log, data) for topic, log, _, data, _, _ in everything]
 
 
 def test_json_schemas_are_structurally_valid_and_describe_every_field():
@@ -201,8 +205,8 @@ def test_every_recorded_message_conforms_to_its_channel_schema(tmp_path):
     write_recording(path, sample_run(ticks=25))
     checked = set()
     with open(path, "rb") as stream:
-        for schema, _, message in make_reader(stream).iter_messages(log_time_order=False):
-            if message.data == GARBAGE:
+        for schema, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+            if message.data == GARBAGE or channel.message_encoding == "json":   # Foxglove's: tested below
                 continue
             wire = as_json_value(msgpack.unpackb(message.data, raw=False))
             assert conforms(wire, json.loads(schema.data)), (schema.name, wire)
@@ -342,7 +346,7 @@ def test_a_file_cut_anywhere_reads_as_a_prefix_or_is_refused(tmp_path):
                 continue
         assert recovered == full[:len(recovered)], size
         assert [w.category for w in caught] == [TruncatedRecordingWarning], size
-    assert len(full) == len(messages)
+    assert len([topic for topic, _, _ in full if not topic.startswith("/")]) == len(messages)
 
 
 def test_files_that_are_not_recordings_are_refused_with_one_line(tmp_path):
@@ -368,6 +372,69 @@ def test_writer_throughput_for_1kb_payloads(tmp_path):
     rate = count / (time.perf_counter() - started)
     print(f"\nRecordingWriter: {rate:,.0f} messages/s for {len(payload)} B payloads (decode + write + flushes)")
     assert writer.counts == {"speed/robot/r0/obs": count}
+
+
+# ---------------------------------------------------------------- the Foxglove channels
+def channels_and_messages(path: Path) -> tuple[dict, list]:
+    """Every channel (topic -> (channel, schema)) and message (topic, message) of a file, by mcap's own reader."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        channels = {c.topic: (c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()}
+        messages = [(channel.topic, message) for _, channel, message in reader.iter_messages(log_time_order=False)]
+    return channels, messages
+
+
+def test_a_recording_has_the_foxglove_channels_and_the_raw_channels_unchanged(tmp_path):
+    import jsonschema
+
+    from tests.tools.recordings import make_recording
+    from tools import foxglove
+
+    with_foxglove = make_recording(tmp_path / "on.mcap", robots=2, sim_seconds=30.0)
+    without = make_recording(tmp_path / "off.mcap", robots=2, sim_seconds=30.0, foxglove=False)
+    channels_on, messages_on = channels_and_messages(tmp_path / "on.mcap")
+    channels_off, messages_off = channels_and_messages(tmp_path / "off.mcap")
+
+    # The raw channels: the same payloads, log times and sequence numbers in the same order, the same counts.
+    def raw(messages):
+        return [(topic, m.log_time, m.sequence, m.data) for topic, m in messages if not topic.startswith("/")]
+    assert raw(messages_on) == raw(messages_off) and len(raw(messages_on)) == sum(without.counts.values())
+    assert with_foxglove.counts == without.counts and without.foxglove_counts == {}
+    assert {topic for topic in channels_off if topic.startswith("/")} == set()
+
+    expected = {"/arena": "foxglove.SceneUpdate", "/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms",
+                "/group": "vchain.GroupState", "/robot/r0/laser": "foxglove.LaserScan",
+                "/robot/r1/laser": "foxglove.LaserScan", "/robot/r0/status": "vchain.RobotStatus",
+                "/robot/r1/status": "vchain.RobotStatus"}
+    foxglove_channels = {topic: pair for topic, pair in channels_on.items() if topic.startswith("/")}
+    assert {topic: schema.name for topic, (_, schema) in foxglove_channels.items()} == expected
+    validators = {}
+    for topic, (channel, schema) in foxglove_channels.items():
+        assert (channel.message_encoding, schema.encoding) == ("json", "jsonschema")
+        assert json.loads(schema.data) == foxglove.schema(schema.name)   # the vendored published schema
+        validators[topic] = jsonschema.Draft202012Validator(json.loads(schema.data))
+    counted = {}
+    for topic, message in messages_on:
+        if topic in validators:
+            document = json.loads(message.data)
+            validators[topic].validate(document)
+            if "timestamp" in document:   # one clock: log time = the message's own timestamp
+                stamp = document["timestamp"]
+                assert message.log_time == stamp["sec"] * 1_000_000_000 + stamp["nsec"] >= RECORDING_EPOCH_NS
+            counted[topic] = counted.get(topic, 0) + 1
+    assert counted == with_foxglove.foxglove_counts and counted["/scene"] == with_foxglove.counts["vc/world/state"]
+    assert with_foxglove.foxglove_rejected == 0
+
+
+def test_the_recorder_writes_foxglove_channels_unless_told_not_to():
+    from tools import recorder
+
+    assert recorder._parser().parse_args(["-o", "x.mcap"]).foxglove is True
+    assert recorder._parser().parse_args(["-o", "x.mcap", "--no-foxglove"]).foxglove is False
+    line = recorder._summary({"vc/world/state": 4}, Path("x.mcap"), {"/scene": 4, "/tf": 4})
+    assert line.endswith("; Foxglove: 8 messages on 2 channels")
+    assert "Foxglove" not in recorder._summary({"vc/world/state": 4}, Path("x.mcap"))
 
 
 # ---------------------------------------------------------------- live over Zenoh
