@@ -58,7 +58,7 @@ def state_order(robots: int) -> list[str]:
     return [f"{h}:{robots - h}" for h in range(robots + 1)]
 
 
-class _Tracker:
+class StateTracker:
     """Walks the events in time order, integrating how long each h:l state lasts."""
 
     def __init__(self, start_ns: int, end_ns: int | None, bin_s: float):
@@ -144,7 +144,7 @@ class _Tracker:
 
 def summarize(events, start_s: float = 0.0, end_s: float | None = None, bin_s: float = 300.0) -> Summary:
     """Summarise world events (decoded protocol messages, in the order the world published them)."""
-    tracker = _Tracker(int(start_s * NS_PER_S), None if end_s is None else int(end_s * NS_PER_S), bin_s)
+    tracker = StateTracker(int(start_s * NS_PER_S), None if end_s is None else int(end_s * NS_PER_S), bin_s)
     for msg in events:
         tracker.handle(msg)
     return tracker.finish()

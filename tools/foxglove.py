@@ -15,7 +15,7 @@ import numpy as np
 import orjson
 
 from robot_agent.agent import actions_of
-from tools.analysis import NS_PER_S, _Tracker
+from tools.analysis import NS_PER_S, StateTracker
 from world import protocol as wire
 from world.protocol.scenario import RobotBody, Scenario, SINK, SOURCE, from_dict
 
@@ -255,7 +255,7 @@ def robot_status(status: wire.AgentStatus, scenario: Scenario | None, epoch_ns: 
     return message
 
 
-def group_state(tracker: _Tracker, stamp_ns: int, recent: tuple[int, float] | None, epoch_ns: int) -> dict:
+def group_state(tracker: StateTracker, stamp_ns: int, recent: tuple[int, float] | None, epoch_ns: int) -> dict:
     """h:l, the high-value circuit and the weighted delivery rate, from analysis's own tracker of the events.
 
     `recent` is (stamp_ns, weighted deliveries) of the start of the recent window, None for since the start.
@@ -310,7 +310,7 @@ class FoxgloveChannels:
         self.arena_period_ns = int(arena_period_s * NS_PER_S)
         self.scenario: Scenario | None = None
         self.values: tuple[float, ...] = ()
-        self.tracker = _Tracker(0, None, RECENT_PERFORMANCE_S)
+        self.tracker = StateTracker(0, None, RECENT_PERFORMANCE_S)
         self.rejected = 0
         self.last_error = ""
         self._stamp_ns = 0
