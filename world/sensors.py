@@ -24,6 +24,10 @@ from world.protocol.scenario import Scenario
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it
 _WINDOW_MARGIN = 1e-6     # beam-index slack so the angular cull never drops a grazing beam
 _INF = math.inf
+_REACH_KEPT = 1 << 20     # cells of a precomputed sight-line reach table (8 MB); beyond it, built per tick
+CULL_MIN_ROBOTS = 48      # from this many robots on, only what is within sensor range is tested (same readings)
+_WIDTH_CLASSES = (4, 8, 16, 32, 64, 128, 256, 512, 1024, 1 << 62)   # beam-window widths tested together
+_CULL_MARGIN = 1e-3       # m of slack on every "provably out of range" test, far above any rounding
 
 
 def _quiet():
@@ -115,18 +119,40 @@ class _Occluders:
     def __init__(self, centre: np.ndarray, unaxis: np.ndarray, half: np.ndarray, n: int, columns: int,
                  body_half: tuple[float, float]):
         static = self.static = len(centre)
+        self.n, self.columns = n, columns
         # buffers whose robot part each tick overwrites
         self.centres = np.concatenate([centre, np.zeros(n, dtype=np.complex128)])
         self.turns = np.concatenate([unaxis, np.ones(n, dtype=np.complex128)])
         self.high = np.concatenate([half.reshape(-1, 2), np.tile(body_half, (n, 1))])
         self.low = -self.high
+        # the static occluders' axis-aligned bounding boxes (x_min, y_min, x_max, y_max), for culling
+        axis = unaxis.conjugate()
+        hx, hy = half.reshape(-1, 2)[:, 0], half.reshape(-1, 2)[:, 1]
+        ex = np.abs(hx * axis.real) + np.abs(hy * axis.imag)
+        ey = np.abs(hx * axis.imag) + np.abs(hy * axis.real)
+        self.boxes = np.stack([centre.real - ex, centre.imag - ey, centre.real + ex, centre.imag + ey])
         # per (robot, other) sight line: the line parameter before which a crossing counts; -inf (never) for
-        # the robot itself and, for a line to another robot, that robot
-        reach = np.ones((n, columns, static + n))
-        robots = np.arange(n)
-        reach[robots, :, static + robots] = -_INF
-        reach[robots[:, None], robots[None, :], static + robots[None, :]] = -_INF
-        self.reach = reach.reshape(n * columns, static + n)
+        # the robot itself and, for a line to another robot, that robot. Kept whole only while it is small:
+        # at 500 robots it would be (N, N + beacons, static + N), over a gigabyte.
+        self.reach = None
+        if n * columns * (static + n) <= _REACH_KEPT:
+            reach = np.ones((n, columns, static + n))
+            robots = np.arange(n)
+            reach[robots, :, static + robots] = -_INF
+            reach[robots[:, None], robots[None, :], static + robots[None, :]] = -_INF
+            self.reach = reach.reshape(n * columns, static + n)
+
+    def reach_of(self, pair: np.ndarray) -> np.ndarray:
+        """(lines, occluders) reach of the sight lines `pair` (flat indices into the geometry), a new array."""
+        if self.reach is not None:
+            return self.reach[pair]
+        reach = np.ones((len(pair), self.static + self.n))
+        rows = np.arange(len(pair))
+        viewer, other = np.divmod(pair, self.columns)
+        reach[rows, self.static + viewer] = -_INF
+        robot = other < self.n
+        reach[rows[robot], self.static + other[robot]] = -_INF
+        return reach
 
 
 class _Layout:
@@ -172,6 +198,7 @@ class SensorModel:
         self.body_corners = np.array([(half_l, half_w), (-half_l, half_w), (-half_l, -half_w), (half_l, -half_w)])
         self.body_half_extents = (half_l, half_w)
         self.body_radius = math.hypot(half_l, half_w)
+        self.cull_min_robots = CULL_MIN_ROBOTS   # tests set it to 0 or to a huge number to compare both ways
         self._precompute(scenario)
 
     def _precompute(self, scenario: Scenario) -> None:
@@ -300,7 +327,9 @@ class SensorModel:
 
     def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
         ranges = self._wall_ranges(g) if g.n else np.empty((0, self._beams))
-        if g.n > 1:
+        if g.n >= self.cull_min_robots:
+            self._add_robot_hits_culled(ranges, g)
+        elif g.n > 1:
             self._add_robot_hits(ranges, g)
         if self._noise_std > 0.0:
             ranges += rng.normal(0.0, self._noise_std, ranges.shape)
@@ -323,7 +352,9 @@ class SensorModel:
             ranges = np.fmin(exits[:, 0], exits[:, 1])
         else:
             ranges = self._box_entry_or_exit(centre, direction)
-        for low, high in self._blocks:
+        if n >= self.cull_min_robots and self._blocks:
+            self._add_block_ranges_culled(ranges, g, centre, inverse)
+        for low, high in (self._blocks if n < self.cull_min_robots else ()):
             # slab test: a beam from outside meets a block where it enters it (from inside, where it leaves)
             t1, t2 = (low - centre) * inverse, (high - centre) * inverse
             near, far = np.fmin(t1, t2), np.fmax(t1, t2)
@@ -342,6 +373,25 @@ class SensorModel:
             np.fmin(ranges, np.minimum.reduce(np.where(hit, t, _INF), axis=1), out=ranges)
         np.minimum(ranges, self._max_range, out=ranges)
         return ranges
+
+    def _add_block_ranges_culled(self, ranges: np.ndarray, g: _Geometry, centre: np.ndarray,
+                                 inverse: np.ndarray) -> None:
+        """The blocks' slab test of _wall_ranges, each block only for the robots within laser range of it: a
+        beam meets a block no nearer than the block's box is, and anything beyond max_range is cut to it."""
+        reach = (self._max_range + _CULL_MARGIN) ** 2
+        x, y = g.xy[:, 0], g.xy[:, 1]
+        for low, high in self._blocks:
+            dx = np.maximum(np.maximum(low[0, 0] - x, x - high[0, 0]), 0.0)
+            dy = np.maximum(np.maximum(low[1, 0] - y, y - high[1, 0]), 0.0)
+            rows = (dx * dx + dy * dy <= reach).nonzero()[0]
+            if not len(rows):
+                continue
+            c, inv = centre[rows], inverse[rows]
+            t1, t2 = (low - c) * inv, (high - c) * inv
+            near, far = np.fmin(t1, t2), np.fmax(t1, t2)
+            near, far = np.maximum(near[:, 0], near[:, 1]), np.minimum(far[:, 0], far[:, 1])
+            t = np.where(near >= 0.0, near, far)
+            ranges[rows] = np.fmin(ranges[rows], np.where((near <= far) & (far >= 0.0), t, _INF))
 
     def _box_entry_or_exit(self, centre: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """The general slab test against the arena box, for centres on or outside its edge."""
@@ -380,13 +430,62 @@ class SensorModel:
         if not len(flat):
             return
         pair = flat // shifts if shifts > 1 else flat
-        lo = lo.ravel()[flat].astype(np.int64)
-        hi = hi.ravel()[flat].astype(np.int64)
-        width = int(np.maximum.reduce(hi - lo)) + 1
-        beam = np.minimum(lo[:, None] + self._arange[:width], hi[:, None])   # (pairs, width)
         # each beam and the viewer's centre in the target's frame: a complex product each, [viewer, target]
         turn = (g.heading[:, None] * g.unheading).ravel()[pair]
         origin = (g.offset[:, :n] * g.unheading).ravel()[pair]          # minus the viewer in the target's frame
+        self._beam_hits(ranges, g, pair, lo.ravel()[flat].astype(np.int64), hi.ravel()[flat].astype(np.int64),
+                        turn, origin)
+
+    def _add_robot_hits_culled(self, ranges: np.ndarray, g: _Geometry) -> None:
+        """_add_robot_hits for many robots: the window arithmetic only for the pairs within laser range, and the
+        slab tests in groups of similar window width instead of all padded to the widest."""
+        n, beams, shifts = g.n, self._beams, len(self.window_shifts)
+        radius, inside = self.body_radius, g.overlap
+        near = (g.distance[:, :n] < self._max_range + radius).ravel().nonzero()[0]    # viewer * n + target
+        if not len(near):
+            return
+        distance = g.distance[:, :n].ravel()[near]
+        bearing = g.bearing[:, :n].ravel()[near]
+        half = np.arcsin(np.minimum(radius / distance, 1.0) if inside else radius / distance)
+        half = half * self._beams_per_radian + _WINDOW_MARGIN
+        centre = bearing * self._beams_per_radian - self._first_beam
+        if shifts > 1:
+            centre = centre[:, None] + self.window_shifts * self._beams_per_radian
+            half = half[:, None]
+        lo = np.maximum(np.ceil(centre - half), 0.0)
+        hi = np.minimum(np.floor(centre + half), beams - 1)
+        if inside:
+            within = distance <= radius if shifts == 1 else (distance <= radius)[:, None]
+            lo = np.where(within, 0.0, lo)
+            hi = np.where(within, self._window_whole if shifts > 1 else beams - 1, hi)
+        flat = (hi >= lo).ravel().nonzero()[0]
+        if not len(flat):
+            return
+        pair = near[flat // shifts] if shifts > 1 else near[flat]
+        lo = lo.ravel()[flat].astype(np.int64)
+        hi = hi.ravel()[flat].astype(np.int64)
+        viewer, target = np.divmod(pair, n)
+        unheading = g.unheading[target]
+        turn = g.heading[viewer] * unheading
+        origin = g.offset[viewer, target] * unheading
+        width = hi - lo + 1
+        below = 0
+        for bound in _WIDTH_CLASSES:
+            group = ((width > below) & (width <= bound)).nonzero()[0]
+            below = bound
+            if len(group):
+                self._beam_hits(ranges, g, pair[group], lo[group], hi[group], turn[group], origin[group])
+            if below >= beams:
+                break
+
+    def _beam_hits(self, ranges: np.ndarray, g: _Geometry, pair: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   turn: np.ndarray, origin: np.ndarray) -> None:
+        """Lower ranges where the beams lo..hi of each (viewer, target) `pair` (viewer * N + target) hit the
+        target, all padded to the widest window (repeating its last beam); turn and origin are the viewer's
+        heading and minus its centre in the target's frame."""
+        n, beams, inside = g.n, self._beams, g.overlap
+        width = int(np.maximum.reduce(hi - lo)) + 1
+        beam = np.minimum(lo[:, None] + self._arange[:width], hi[:, None])   # (pairs, width)
         count = len(pair)
         direction = (turn[:, None] * self._beam_complex[beam]).view(np.float64).reshape(count, width, 2)
         origin = origin.view(np.float64).reshape(count, 1, 2)
@@ -445,6 +544,8 @@ class SensorModel:
         layout = self._layout(g.n)
         inside = g.inside and (self._beacons_in_box or not with_beacons)
         occluders = layout.occluders_inside if inside else layout.occluders_all
+        if g.n >= self.cull_min_robots:
+            return self._sight_blocked_culled(g, occluders, pair, length, with_beacons)
         turns = occluders.turns
         turns[occluders.static:] = g.unheading
         centres = occluders.centres
@@ -461,9 +562,66 @@ class SensorModel:
         far = np.minimum(hi[..., 0], hi[..., 1])
         # where each line's crossing must come to count: 1 (its end), before a beacon by the tolerance,
         # and -inf for the two robots it joins
-        reach = occluders.reach[pair]
+        reach = occluders.reach_of(pair)
         if with_beacons:
             reach[:, :occluders.static] = ((length - layout.tolerance[pair % layout.columns]) / length)[:, None]
         # a line that starts inside a rectangle meets it where it leaves
         hit = (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
         return np.logical_or.reduce(hit, axis=1)
+
+    def _sight_blocked_culled(self, g: _Geometry, occluders: _Occluders, pair: np.ndarray, length: np.ndarray,
+                              with_beacons: bool) -> np.ndarray:
+        """_sight_blocked for many robots: the same slab test, element for element, but only of the (line,
+        occluder) pairs whose bounding boxes meet. A line can cross a rectangle before its end only where its
+        box meets the rectangle's, so every pair left out is one the full test finds uncut."""
+        layout = self._layout(g.n)
+        n, columns, static = g.n, layout.columns, occluders.static
+        m = len(pair)
+        viewer, other = np.divmod(pair, columns)
+        start = g.position[viewer]
+        step_world = g.offset.ravel()[pair]
+        end = start + step_world
+        margin = _CULL_MARGIN
+        x0, x1 = np.minimum(start.real, end.real) - margin, np.maximum(start.real, end.real) + margin
+        y0, y1 = np.minimum(start.imag, end.imag) - margin, np.maximum(start.imag, end.imag) + margin
+        # static occluders: every line against every box
+        bx0, by0, bx1, by1 = occluders.boxes
+        line_s, occ_s = ((x0[:, None] <= bx1) & (x1[:, None] >= bx0) & (y0[:, None] <= by1)
+                         & (y1[:, None] >= by0)).nonzero()
+        # robots: only those near the viewer can meet a line from it (within the longest line plus a body)
+        longest = float(np.maximum.reduce(length)) + self.body_radius + margin
+        near_rows, near_cols = (g.distance[:, :n] <= longest).nonzero()   # the diagonal is inf: never itself
+        counts = np.bincount(near_rows, minlength=n)
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        per_line = counts[viewer]
+        line_r = np.repeat(np.arange(m), per_line)
+        line_start = np.cumsum(per_line) - per_line
+        occ_r = near_cols[np.repeat(first[viewer], per_line) + np.arange(len(line_r)) - np.repeat(line_start, per_line)]
+        px, py, r = g.xy[occ_r, 0], g.xy[occ_r, 1], self.body_radius
+        keep = ((x0[line_r] <= px + r) & (x1[line_r] >= px - r) & (y0[line_r] <= py + r) & (y1[line_r] >= py - r)
+                & (occ_r != other[line_r]))     # the robot a line goes to never cuts it
+        line_r, occ_r = line_r[keep], occ_r[keep] + static
+        lines = np.concatenate([line_s, line_r])
+        occ = np.concatenate([occ_s, occ_r])
+        blocked = np.zeros(m, dtype=bool)
+        if not len(lines):
+            return blocked
+        turns = occluders.turns
+        turns[static:] = g.unheading
+        centres = occluders.centres
+        centres[static:] = g.position
+        turn = turns[occ]
+        origin = ((start[lines] - centres[occ]) * turn).view(np.float64).reshape(-1, 2)
+        step = (step_world[lines] * turn).view(np.float64).reshape(-1, 2)
+        t1 = (occluders.low[occ] - origin) / step
+        t2 = (occluders.high[occ] - origin) / step
+        lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)
+        near = np.maximum(lo[:, 0], lo[:, 1])
+        far = np.minimum(hi[:, 0], hi[:, 1])
+        reach = np.ones(len(lines))
+        if with_beacons:
+            static_reach = (length - layout.tolerance[other]) / length
+            reach[:len(line_s)] = static_reach[line_s]
+        hit = (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
+        blocked[lines[hit]] = True
+        return blocked
