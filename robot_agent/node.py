@@ -18,7 +18,7 @@ from robot_agent.agent import Agent, actions_of, make_policy
 from robot_agent.policies import load_qtable, save_qtable
 from tools.session import open_session, session_config
 from world import protocol as wire
-from world.protocol.scenario import from_dict
+from world.protocol.scenario import Scenario, from_dict
 
 log = logging.getLogger("vchain.agent")
 
@@ -59,7 +59,11 @@ def fetch_config(session, keys: wire.Keys, wait_seconds: float) -> wire.WorldCon
 
 
 def build_agent(options: AgentOptions, config: wire.WorldConfig) -> Agent:
-    scenario = from_dict(config.scenario)
+    return agent_for(options, from_dict(config.scenario))
+
+
+def agent_for(options: AgentOptions, scenario: Scenario) -> Agent:
+    """The agent of `options` on an already parsed scenario (many in-process agents share one)."""
     policy_rng, motor_rng = (np.random.default_rng(s) for s in agent_seed(options.seed, options.robot_id).spawn(2))
     q = load_qtable(options.qtable, actions_of(scenario)) if options.qtable else None
     policy = make_policy(options.controller, scenario, policy_rng, options.circuit, q)

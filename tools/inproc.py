@@ -9,10 +9,10 @@ from pathlib import Path
 from typing import Callable
 
 from robot_agent.agent import Agent
-from robot_agent.node import AgentOptions, build_agent, save
+from robot_agent.node import AgentOptions, agent_for, save
 from world import protocol as wire
 from world.loop import FINISHED, LockstepLoop
-from world.protocol.scenario import Scenario
+from world.protocol.scenario import Scenario, from_dict
 from world.sim import World
 
 
@@ -33,7 +33,8 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
     loop = LockstepLoop(world, keys, max(1, round(sim_seconds / scenario.clock.dt)), len(agent_options))
     config = wire.decode(wire.encode(wire.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values)),
                          wire.WorldConfig)
-    agents = {o.robot_id: build_agent(o, config) for o in agent_options}
+    parsed = from_dict(config.scenario)   # what every agent would parse from the config: once for all of them
+    agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
     obs_keys = {keys.obs(rid): rid for rid in agents}
     result = InprocResult(loop, agents)
     for robot_id in agents:
