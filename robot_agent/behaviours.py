@@ -221,13 +221,40 @@ def _compute_routes(walls) -> tuple:
     return tuple(routes)
 
 
+_VECTOR_WALLS = 32                 # from this many walls on, the crossing tests run as one numpy pass
+_ROUTE_ARRAYS: dict[int, tuple] = {}   # id(routes) -> (routes, their numbers as arrays)
+
+
+def _route_arrays(routes: tuple) -> tuple:
+    entry = _ROUTE_ARRAYS.get(id(routes))
+    if entry is None or entry[0] is not routes:
+        if len(_ROUTE_ARRAYS) > _ROUTES_KEPT:
+            _ROUTE_ARRAYS.clear()
+        entry = _ROUTE_ARRAYS[id(routes)] = (routes, np.array([r[:6] for r in routes], dtype=np.float64).T.copy())
+    return entry[1]
+
+
+def _first_crossing(routes: tuple, ax: float, ay: float, bx: float, by: float, abx: float, aby: float) -> int:
+    """Index of the first grown wall that a-b crosses, or -1: waypoint's loop test for all walls at once, with
+    the same float operations in the same order, so the same answer."""
+    cx, cy, dx, dy, cdx, cdy = _route_arrays(routes)
+    crossing = ((abx * (cy - ay) - aby * (cx - ax)) * (abx * (dy - ay) - aby * (dx - ax)) < 0) \
+        & ((cdx * (ay - cy) - cdy * (ax - cx)) * (cdx * (by - cy) - cdy * (bx - cx)) < 0)
+    first = int(crossing.argmax())
+    return first if crossing[first] else -1
+
+
 def waypoint(pose, target_xy: tuple[float, float], walls) -> tuple[float, float]:
     """Where target-location approach heads: the target, or, when an inner wall of the known map is in the
     way, a point just past whichever end of that wall makes the shorter way round."""
     ax, ay = pose[0], pose[1]
     bx, by = target_xy
     abx, aby = bx - ax, by - ay
-    for cx, cy, dx, dy, cdx, cdy, ends in _routes(walls):
+    routes = _routes(walls)
+    if len(routes) >= _VECTOR_WALLS:
+        index = _first_crossing(routes, ax, ay, bx, by, abx, aby)
+        routes = routes[index:index + 1] if index >= 0 else ()
+    for cx, cy, dx, dy, cdx, cdy, ends in routes:
         # _crosses((ax, ay), target_xy, grown wall), written out
         if (abx * (cy - ay) - aby * (cx - ax)) * (abx * (dy - ay) - aby * (dx - ax)) < 0 \
                 and (cdx * (ay - cy) - cdy * (ax - cx)) * (cdx * (by - cy) - cdy * (bx - cx)) < 0:
