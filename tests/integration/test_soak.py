@@ -21,6 +21,7 @@ pytestmark = pytest.mark.integration
 
 FULL = bool(os.environ.get("VCHAIN_SOAK"))
 SIM_SECONDS = 3600 if FULL else 300
+SPEED = 20   # simulated seconds per wall second: the short soak lasts 15 s
 ROBOTS = ("r0", "r1", "r2")
 FD_SLACK = 3            # a sample may catch one new agent connecting before the old socket is gone
 RSS_GROWTH_LIMIT_KIB = 20 * 1024
@@ -35,7 +36,10 @@ def _sample(pid: int, tick: int) -> tuple[int, int, int] | None:
 
 def test_soak_with_random_kills_and_rejoins_keeps_memory_and_open_files_flat(net, processes, tmp_path):
     rng = random.Random(2026)
-    processes.append(world := net.world("--robots", str(len(ROBOTS)), "--sim-seconds", str(SIM_SECONDS)))
+    # The real-time clock at a fixed speed: the kills come at wall-clock times, so the run must last the same wall
+    # time on a fast machine as on a busy one (lockstep finished 300 s in about 3 s on an idle machine: one kill).
+    processes.append(world := net.world("--robots", str(len(ROBOTS)), "--sim-seconds", str(SIM_SECONDS),
+                                        "--clock", "realtime", "--speed", str(SPEED)))
 
     started: dict[str, float] = {}
 

@@ -89,7 +89,9 @@ def _run(tmp_path, name: str, seed: int, *extra: str):
 def _payloads_by_key(recording) -> dict[str, list[bytes]]:
     by_key: dict[str, list[bytes]] = {}
     for topic, _, payload in read_recording(recording):
-        if not topic.endswith("/progress"):   # progress carries wall-clock time
+        # Progress carries wall-clock time. The Foxglove channels (/scene, ...) are derived by the recorder in
+        # arrival order, and a robot's status may arrive before or after the world state of its tick over Zenoh.
+        if topic.startswith("test_det/") and not topic.endswith("/progress"):
             by_key.setdefault(topic, []).append(payload)
     return by_key
 
