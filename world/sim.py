@@ -15,9 +15,11 @@ _START_CLEARANCE = 0.7   # m between robot centres for a start pose to count as 
 _WALL_CLEARANCE = 0.4    # m from a robot centre to any wall: more than half the body's diagonal (0.29 m)
 
 
-def clear_of_walls(walls, x: float, y: float, clearance: float) -> bool:
-    """Whether (x, y) is at least `clearance` from every wall segment and outside every closed block."""
-    blocks, _ = axis_rectangles(walls)
+def clear_of_walls(walls, x: float, y: float, clearance: float, blocks=None) -> bool:
+    """Whether (x, y) is at least `clearance` from every wall segment and outside every closed block
+    (`blocks`: the walls' axis_rectangles, when the caller already has them)."""
+    if blocks is None:
+        blocks, _ = axis_rectangles(walls)
     if any(x0 <= x <= x1 and y0 <= y <= y1 for x0, y0, x1, y1 in blocks):
         return False
     return all(_segment_distance(x, y, *wall) >= clearance for wall in walls)
@@ -89,10 +91,12 @@ class World:
                 return pose.x, pose.y, pose.theta
         margin = _WALL_CLEARANCE   # from the arena's border
         arena = self.scenario.arena
+        blocks, _ = axis_rectangles(arena.walls)   # once, not per candidate spot
         for _ in range(1000):
             x = self.rng.uniform(margin, arena.width - margin)
             y = self.rng.uniform(margin, arena.height - margin)
-            if self.physics.is_free(x, y, _START_CLEARANCE) and clear_of_walls(arena.walls, x, y, _WALL_CLEARANCE):
+            if self.physics.is_free(x, y, _START_CLEARANCE) and \
+                    clear_of_walls(arena.walls, x, y, _WALL_CLEARANCE, blocks):
                 return x, y, self.rng.uniform(-math.pi, math.pi)
         raise RuntimeError("no free start pose left in the arena")
 
