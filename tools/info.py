@@ -431,7 +431,7 @@ def add_commands(commands) -> dict[str, Callable]:
         "play", help="republish a recording on Zenoh with its original timing (like ros2 bag play)",
         description=playback.DESCRIPTION))
     render.add_arguments(commands.add_parser(
-        "render", help="draw a recording: arena, trajectories, time per h:l state (PNG) or an animation (GIF)",
+        "render", help="draw a recording: arena, trajectories, time per h:l state (PNG) or an animation (GIF or MP4)",
         description=render.DESCRIPTION))
     return handlers()
 
