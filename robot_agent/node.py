@@ -77,6 +77,13 @@ def save(agent: Agent, path: Path | None) -> None:
 
 def run(options: AgentOptions, stop: threading.Event) -> int:
     """Serve observations until the world's final tick, a stop request or (if asked) the world's loss."""
+    try:
+        return _run(options, stop)
+    finally:
+        ignore_stop_signals_while_exiting()
+
+
+def _run(options: AgentOptions, stop: threading.Event) -> int:
     keys = wire.Keys(options.namespace)
     config = session_config("client", connect=list(options.connect), lease_ms=AGENT_LEASE_MS,
                             config_file=options.zenoh_config)
@@ -154,6 +161,19 @@ def serve(agent: Agent, inbox, cmd_pub, status_pub, options: AgentOptions, stop:
     return 0
 
 
-def install_stop_handlers(stop: threading.Event) -> None:
+def ignore_stop_signals_while_exiting() -> None:
+    """Once the run is over, SIGINT and SIGTERM are ignored: the process only exits, with the status it chose.
+
+    Python's finalization puts the default action back for every signal that has a Python handler, and an agent's
+    interpreter exit (Zenoh's threads, module teardown) takes some 0.1 to 0.2 s. A SIGINT then killed an agent that
+    had already finished cleanly (exit status -2 instead of 0): a world stopped with Ctrl-C sends its final
+    observation, the agent exits on it, and the SIGINT meant for the agent lands during that exit. Ignored signals
+    are left ignored by the finalization. Only handlers a stop handler installed are replaced (the agent process's
+    main thread), never Python's default one (KeyboardInterrupt), e.g. in a test that calls run() in-process.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        handler = signal.getsignal(sig)
+        if callable(handler) and handler is not signal.default_int_handler:
+            signal.signal(sig, signal.SIG_IGN)

@@ -144,13 +144,15 @@ def test_a_hung_agent_is_removed_within_its_lease_then_rejoins_or_exits_cleanly(
     assert all(s.robot_ids.count("r1") <= 1 and len(set(s.robot_ids)) == len(s.robot_ids) for s in states)
 
 
-# Known flaky (issue 6 stays open): in about one run in four the agent does not join the restarted world within
-# 60 s, or dies by the SIGINT instead of exiting 0. Not strict, so the suite reports XFAIL/XPASS rather than hide it.
-@pytest.mark.xfail(strict=False, reason="agent reconnection to a restarted world is unreliable (issue 6)")
 def test_agents_wait_for_a_killed_world_without_spinning_and_rejoin_its_successor(net, processes):
     processes.append(world := net.world("--robots", "2", "--sim-seconds", "100000"))
     with net.session() as session:
         listener = TimedListener(session, net.keys)
+        # This session loses the killed world too, and reconnects on the same back-off schedule as the agent
+        # (1, 2, 4 s...). Were the agent back first, the successor would admit it and publish the join before this
+        # session's subscribers were declared to it. So this session is the successor's recorder: declared after
+        # the subscribers (and re-declared after them on reconnection), and the successor waits for it to start.
+        observer = session.liveliness().declare_token(net.keys.alive_recorder)
         processes += [waiter := net.agent("r0"), quitter := net.agent("r1", "--exit-on-world-loss")]
         _wait_ticks(listener, 50, "the run to start")
         world.kill()
@@ -161,14 +163,15 @@ def test_agents_wait_for_a_killed_world_without_spinning_and_rejoin_its_successo
         cpu_while_down = cpu_seconds(waiter.pid) - cpu_before
         down_for = time.monotonic() - down_at
         assert waiter.poll() is None
-        processes.append(successor := net.world("--robots", "1", "--sim-seconds", "100000"))
+        processes.append(successor := net.world("--robots", "1", "--sim-seconds", "100000", "--wait-recorder"))
         back_at = time.monotonic()
         wait_until(lambda: listener.of(wire.JoinEvent, "r0", back_at), 60, "r0 to join the new world")
         _wait_ticks(listener, 50, "the new world to step with r0")
         successor.send_signal(signal.SIGINT)
         assert successor.wait(30) == 0
-        waiter.send_signal(signal.SIGINT)
+        waiter.send_signal(signal.SIGINT)   # it may be exiting already, on the successor's final observation
         assert waiter.wait(15) == 0
+        observer.undeclare()
     quit_lines = quitter.stderr.read().decode().strip().splitlines()
     print(f"r0 used {cpu_while_down:.3f} s of CPU in the {down_for:.1f} s without a world; r1 said: {quit_lines[0]}")
     assert cpu_while_down < 0.1 * down_for
