@@ -89,24 +89,21 @@ def _run(options: AgentOptions, stop: threading.Event) -> int:
                             config_file=options.zenoh_config)
     with open_session(config, options.wait_seconds) as session:
         agent = build_agent(options, fetch_config(session, keys, options.wait_seconds))
-        inbox: queue.SimpleQueue = queue.SimpleQueue()
-        session.declare_subscriber(keys.obs(options.robot_id),
-                                   lambda sample: inbox.put(sample.payload.to_bytes()))
-        # With history: Zenoh reports the loss of a router-held token (the world killed) only to a subscriber
-        # that has seen the token; without it an agent never learnt that the world went away.
-        session.liveliness().declare_subscriber(
-            keys.alive_world, lambda sample: inbox.put(None) if sample.kind == zenoh.SampleKind.DELETE else None,
-            history=True)
         block = zenoh.CongestionControl.BLOCK
         cmd_pub = CountingPublisher(session.declare_publisher(keys.cmd(options.robot_id), congestion_control=block))
         status_pub = CountingPublisher(
             session.declare_publisher(keys.status(options.robot_id), congestion_control=block))
+        server = ObservationServer(agent, cmd_pub, status_pub, options)
+        session.declare_subscriber(keys.obs(options.robot_id), server.on_observation)
+        # With history: Zenoh reports the loss of a router-held token (the world killed) only to a subscriber
+        # that has seen the token; without it an agent never learnt that the world went away.
+        session.liveliness().declare_subscriber(keys.alive_world, server.on_world_liveliness, history=True)
         # Subscribers first, token last: the world gives us a body only once we can hear it.
         token = session.liveliness().declare_token(keys.alive_robot(options.robot_id))
         try:
-            return serve(agent, inbox, cmd_pub, status_pub, options, stop)
+            return wait_for_the_end(server, options, stop)
         finally:
-            save(agent, options.save_qtable)
+            server.close()
             token.undeclare()
             report_published(options.robot_id, {keys.cmd(options.robot_id): cmd_pub.count,
                                                 keys.status(options.robot_id): status_pub.count})
@@ -129,35 +126,78 @@ def report_published(robot_id: str, counts: dict[str, int]) -> None:
     print(json.dumps({"robot": robot_id, "published": counts}), file=sys.stderr, flush=True)
 
 
-def serve(agent: Agent, inbox, cmd_pub, status_pub, options: AgentOptions, stop: threading.Event) -> int:
-    last_save = time.monotonic()
-    bad = 0
-    while not stop.is_set():
-        try:
-            payload = inbox.get(timeout=0.25)
-        except queue.Empty:
-            continue
-        if payload is None:
-            if options.exit_on_world_loss:
-                log.error("%s: the world went away; exiting as asked", agent.robot_id)
-                return 3
-            log.warning("%s: the world went away; waiting for it to come back", agent.robot_id)
-            continue
+WORLD_LOST = "world lost"
+
+
+class ObservationServer:
+    """Answers each observation with a command inside Zenoh's callback, and posts the end of the run (the final
+    observation, or the world's loss) for the main thread.
+
+    Answering on Zenoh's thread, instead of handing every observation to the main thread, takes one thread
+    wake-up per robot out of every lockstep tick. The lock keeps the agent whole if Zenoh ever calls from two
+    threads at once, and lets close() save the Q-table after the last answer.
+    """
+
+    def __init__(self, agent: Agent, cmd_pub, status_pub, options: AgentOptions):
+        self.agent = agent
+        self.cmd_pub, self.status_pub = cmd_pub, status_pub
+        self.options = options
+        self.ends: queue.SimpleQueue = queue.SimpleQueue()   # exit statuses, or WORLD_LOST
+        self.lock = threading.Lock()
+        self.bad = 0
+        self.closed = False
+        self.last_save = time.monotonic()
+
+    def on_observation(self, sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self.lock:
+            if not self.closed:
+                self.answer(payload)
+
+    def answer(self, payload: bytes) -> None:
+        agent = self.agent
         try:
             obs = wire.decode(payload, wire.Observation)
         except wire.ProtocolError as exc:
-            bad += 1
-            log.warning("%s: dropped a bad observation (%s) [%d so far]", agent.robot_id, exc, bad)
-            continue
+            self.bad += 1
+            log.warning("%s: dropped a bad observation (%s) [%d so far]", agent.robot_id, exc, self.bad)
+            return
         if obs.final:
-            return 0
+            self.ends.put(0)
+            return
         command, status = agent.step(obs)
-        cmd_pub.put(wire.encode(command))
+        self.cmd_pub.put(wire.encode(command))
         if status is not None:
-            status_pub.put(wire.encode(status))
-        if time.monotonic() - last_save > options.save_every_seconds:
-            save(agent, options.save_qtable)
-            last_save = time.monotonic()
+            self.status_pub.put(wire.encode(status))
+        if time.monotonic() - self.last_save > self.options.save_every_seconds:
+            save(agent, self.options.save_qtable)
+            self.last_save = time.monotonic()
+
+    def on_world_liveliness(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.ends.put(WORLD_LOST)
+
+    def close(self) -> None:
+        """No more answers; the Q-table as the last one left it is saved."""
+        with self.lock:
+            self.closed = True
+            save(self.agent, self.options.save_qtable)
+
+
+def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: threading.Event) -> int:
+    """The exit status: 0 after the final observation or a stop request, 3 on the world's loss if asked."""
+    robot_id = server.agent.robot_id
+    while not stop.is_set():
+        try:
+            end = server.ends.get(timeout=0.25)
+        except queue.Empty:
+            continue
+        if end != WORLD_LOST:
+            return end
+        if options.exit_on_world_loss:
+            log.error("%s: the world went away; exiting as asked", robot_id)
+            return 3
+        log.warning("%s: the world went away; waiting for it to come back", robot_id)
     return 0
 
 

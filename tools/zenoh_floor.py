@@ -103,22 +103,27 @@ def run_agent(robot_id: str, namespace: str, connect: list[str], wait_seconds: f
     import zenoh
 
     keys = wire.Keys(namespace)
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    ends: queue.SimpleQueue = queue.SimpleQueue()
     reply = command_payload(robot_id)
     config = session_config("client", connect=connect, lease_ms=AGENT_LEASE_MS)
-    sent = 0
+    sent = [0]
     with open_session(config, wait_seconds) as session:
-        session.declare_subscriber(keys.obs(robot_id), lambda sample: inbox.put(sample.payload.to_bytes()))
-        session.declare_subscriber(keys.event("run"), lambda sample: inbox.put(None))
-        session.liveliness().declare_subscriber(   # a world that dies also ends the agent, as in the real one
-            keys.alive_world, lambda s: inbox.put(None) if s.kind == zenoh.SampleKind.DELETE else None)
         cmd_pub = session.declare_publisher(keys.cmd(robot_id), congestion_control=zenoh.CongestionControl.BLOCK)
-        token = session.liveliness().declare_token(keys.alive_robot(robot_id))   # last, as the real agent
-        while inbox.get() is not None:
+
+        def answer(sample) -> None:   # in Zenoh's callback, as the real agent answers
+            sample.payload.to_bytes()
             cmd_pub.put(reply)
-            sent += 1
+            sent[0] += 1
+
+        observations = session.declare_subscriber(keys.obs(robot_id), answer)
+        session.declare_subscriber(keys.event("run"), lambda sample: ends.put(None))
+        session.liveliness().declare_subscriber(   # a world that dies also ends the agent, as in the real one
+            keys.alive_world, lambda s: ends.put(None) if s.kind == zenoh.SampleKind.DELETE else None)
+        token = session.liveliness().declare_token(keys.alive_robot(robot_id))   # last, as the real agent
+        ends.get()
+        observations.undeclare()
         token.undeclare()
-    return {"robot_id": robot_id, "published": {keys.cmd(robot_id): sent}}
+    return {"robot_id": robot_id, "published": {keys.cmd(robot_id): sent[0]}}
 
 
 # ---------------------------------------------------------------- command line
