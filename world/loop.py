@@ -16,6 +16,7 @@ log = logging.getLogger("vchain.world")
 WAITING, RUNNING, FINISHED = "waiting", "running", "finished"
 
 
+EVENT_KINDS = ("join", "removal", "arrival", "run", "values")   # what the loop publishes under keys.event(kind)
 REJECT_REASONS = ("undecodable", "wrong_robot", "unknown_robot", "stale", "bad_values")
 
 
@@ -83,6 +84,8 @@ class LockstepLoop:
         return self._emit([(self.keys.event("join"), self.world.add_robot(rid)) for rid in joins])
 
     def on_leave(self, robot_id: str, reason: str = "liveliness lost") -> Outbox:
+        if self.phase == FINISHED:   # agents leave on the final observation: the run is already over
+            return []
         if robot_id in self._pending_joins:
             self._pending_joins.remove(robot_id)
         if robot_id not in self.world.targets:

@@ -12,7 +12,7 @@ import zenoh
 
 from tools.session import open_session, session_config
 from world import protocol as wire
-from world.loop import FINISHED, RUNNING, LockstepLoop
+from world.loop import EVENT_KINDS, FINISHED, RUNNING, LockstepLoop
 from world.protocol.scenario import Scenario
 from world.sim import World
 
@@ -38,9 +38,12 @@ class WorldOptions:
 
 
 class Inbox:
-    """Everything Zenoh hands the world, as (loop method, arguments) in arrival order.
+    """Everything Zenoh hands the world, applied to the loop under one lock, in arrival order.
 
-    Callbacks run on Zenoh's threads, so they only enqueue; the world's own thread applies them.
+    In lockstep, commands are applied in Zenoh's callback, and the callback that brings the last command of a
+    tick also steps the world and publishes the next tick: no hand-over to another thread on the lockstep's
+    critical path. Everything else (joins, leaves, value changes, the recorder) is queued for the world's own
+    thread. The lock also keeps what is published in the order the loop emitted it.
     """
 
     def __init__(self, loop: LockstepLoop, keys: wire.Keys, circuits: int):
@@ -48,15 +51,29 @@ class Inbox:
         self.keys = keys
         self.circuits = circuits
         self.events: queue.SimpleQueue = queue.SimpleQueue()
+        self.lock = threading.Lock()
+        self.publishers: Publishers | None = None   # set once declared; until then commands are only applied
 
     def on_command(self, sample) -> None:
-        self.events.put((self.loop.on_command, (self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes())))
+        robot_id, payload = self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes()
+        loop = self.loop
+        with self.lock:
+            if loop.phase == FINISHED:   # answers to the final observation, or late ones: the run is over
+                return
+            loop.on_command(robot_id, payload)
+            if loop.lockstep and self.publishers is not None:
+                while loop.ready():
+                    self.publishers.send(loop.advance())
 
     def on_robot_liveliness(self, sample) -> None:
         robot_id = self.keys.robot_of(str(sample.key_expr))
         if robot_id is not None:
-            handler = self.loop.on_join if sample.kind == zenoh.SampleKind.PUT else self._leave
+            handler = self._join if sample.kind == zenoh.SampleKind.PUT else self._leave
             self.events.put((handler, (robot_id,)))
+
+    def _join(self, robot_id: str) -> None:
+        self.publishers.prepare([self.keys.obs(robot_id)])
+        self.loop.on_join(robot_id)
 
     def _leave(self, robot_id: str):
         log.info("robot %s left at tick %d", robot_id, self.loop.world.tick)
@@ -82,20 +99,38 @@ class Inbox:
             reply = wire.ValuesReply(True, request.values, "")
         query.reply(self.keys.set_values, wire.encode(reply))
 
+    def publish(self, produce, *args) -> None:
+        """Run one loop input or step on the world's own thread, under the lock, and publish what it emits."""
+        with self.lock:
+            outbox = produce(*args)
+            if outbox:
+                self.publishers.send(outbox)
+
 
 class Publishers:
-    """One declared publisher per key, made on first use; BLOCK so nothing in lockstep is ever dropped."""
+    """One declared publisher per key; BLOCK so nothing in lockstep is ever dropped.
 
-    def __init__(self, session):
+    Keys are declared ahead, on the world's own thread (the run's keys at the start, a robot's observation key
+    when its join comes in), so that a Zenoh callback that steps the world only ever puts.
+    """
+
+    def __init__(self, session, keys: wire.Keys):
         self.session = session
         self.by_key: dict[str, zenoh.Publisher] = {}
+        self.prepare([keys.state, keys.progress] + [keys.event(kind) for kind in EVENT_KINDS])
+
+    def prepare(self, keys: list[str]) -> None:
+        block = zenoh.CongestionControl.BLOCK
+        for key in keys:
+            if key not in self.by_key:
+                self.by_key[key] = self.session.declare_publisher(key, congestion_control=block)
 
     def send(self, messages: list[tuple[str, bytes]]) -> None:
         for key, payload in messages:
             publisher = self.by_key.get(key)
-            if publisher is None:
-                publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-                self.by_key[key] = publisher
+            if publisher is None:   # a key no one foresaw: declared here, wherever that is
+                self.prepare([key])
+                publisher = self.by_key[key]
             publisher.put(payload)
 
 
@@ -115,46 +150,52 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
         config_reply = wire.encode(wire.WorldConfig(options.scenario.to_dict(), options.scenario.referee.circuit_values))
         session.declare_queryable(keys.config, lambda q: q.reply(keys.config, config_reply))
         session.declare_queryable(keys.set_values, inbox.on_set_values)
-        publishers = Publishers(session)
+        inbox.publishers = Publishers(session, keys)
         token = session.liveliness().declare_token(keys.alive_world)
         if on_ready:
             on_ready()
         started = time.monotonic()
         try:
-            _serve(loop, inbox, publishers, options, stop, started)
+            _serve(loop, inbox, options, stop, started)
         finally:
-            publishers.send(loop.finish_early())
-            publishers.send([loop.progress(time.monotonic() - started)])
+            inbox.publish(loop.finish_early)
+            inbox.publish(lambda: [loop.progress(time.monotonic() - started)])
             token.undeclare()
     return loop
 
 
-def _serve(loop: LockstepLoop, inbox: Inbox, publishers: Publishers, options: WorldOptions,
-           stop: threading.Event, started: float) -> None:
+def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: threading.Event, started: float) -> None:
     next_progress = 0.0
     tick_period = options.scenario.clock.dt / options.speed
     next_tick = 0.0
     while not stop.is_set() and loop.phase != FINISHED:
         now = time.monotonic()
         timeout = 0.1 if options.clock == LOCKSTEP or loop.phase != RUNNING else max(0.0, next_tick - now)
-        _drain(inbox, publishers, timeout)
-        if loop.can_start():
-            publishers.send(loop.start())
+        _drain(inbox, timeout)
+        with inbox.lock:
+            can_start = loop.can_start()
+        if can_start:
+            inbox.publish(loop.start)
             next_tick = time.monotonic() + tick_period
         elif loop.phase == RUNNING:
             if options.clock == LOCKSTEP:
-                while loop.ready():
-                    publishers.send(loop.advance())
-                    _drain(inbox, publishers, 0.0)
+                inbox.publish(_advance_while_ready, loop)   # after a leave or a join; commands step in callbacks
             elif time.monotonic() >= next_tick:
-                publishers.send(loop.advance())
+                inbox.publish(loop.advance)
                 next_tick += tick_period
         if time.monotonic() >= next_progress:
-            publishers.send([loop.progress(time.monotonic() - started)])
+            inbox.publish(lambda: [loop.progress(time.monotonic() - started)])
             next_progress = time.monotonic() + _PROGRESS_EVERY
 
 
-def _drain(inbox: Inbox, publishers: Publishers, timeout: float) -> None:
+def _advance_while_ready(loop: LockstepLoop) -> list:
+    outbox = []
+    while loop.ready():
+        outbox += loop.advance()
+    return outbox
+
+
+def _drain(inbox: Inbox, timeout: float) -> None:
     """Apply every queued event, waiting up to timeout for the first; publish what they produce."""
     events = inbox.events
     try:
@@ -162,9 +203,7 @@ def _drain(inbox: Inbox, publishers: Publishers, timeout: float) -> None:
     except queue.Empty:
         return
     while True:
-        outbox = handler(*args)
-        if outbox:
-            publishers.send(outbox)
+        inbox.publish(handler, *args)
         try:
             handler, args = events.get_nowait()
         except queue.Empty:
