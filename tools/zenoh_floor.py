@@ -11,6 +11,7 @@ import argparse
 import json
 import queue
 import sys
+import threading
 import time
 
 from tools.session import open_session, session_config
@@ -49,32 +50,25 @@ def run_world(robots: int, ticks: int, namespace: str, listen: list[str], scenar
     keys = wire.Keys(namespace)
     robot_ids = [wire.robot_id_of(i) for i in range(robots)]
     observations = observation_payloads(scenario, robot_ids)
-    replies: queue.SimpleQueue = queue.SimpleQueue()
     arrivals: queue.SimpleQueue = queue.SimpleQueue()
     config_reply = wire.encode(wire.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values))
     block = zenoh.CongestionControl.BLOCK
     with open_session(session_config("router", listen=listen)) as session:
-        # As world/node.py's Inbox: the callback only hands key and bytes to the world's own thread.
-        session.declare_subscriber(keys.all_cmds, lambda s: replies.put((str(s.key_expr), s.payload.to_bytes())))
+        publishers = [(session.declare_publisher(keys.obs(r), congestion_control=block), observations[r])
+                      for r in robot_ids]
+        ticker = _Ticker(publishers, robots, ticks)
+        session.declare_subscriber(keys.all_cmds, ticker.on_command)
         session.liveliness().declare_subscriber(keys.alive_robots, lambda s: arrivals.put(str(s.key_expr)),
                                                 history=True)
         session.liveliness().declare_subscriber(keys.alive_recorder, lambda s: arrivals.put("recorder"),
                                                 history=True)
         session.declare_queryable(keys.config, lambda q: q.reply(keys.config, config_reply))
-        publishers = [(session.declare_publisher(keys.obs(r), congestion_control=block), observations[r])
-                      for r in robot_ids]
         done = session.declare_publisher(keys.event("run"), congestion_control=block)
         token = session.liveliness().declare_token(keys.alive_world)
         _wait_for_arrivals(arrivals, robots, wait_recorder)
         started = time.monotonic()
-        for _ in range(ticks):
-            for publisher, payload in publishers:
-                publisher.put(payload)
-            for _ in range(robots):
-                try:
-                    replies.get(timeout=REPLY_TIMEOUT_SECONDS)
-                except queue.Empty:
-                    raise FloorError(f"a command did not come within {REPLY_TIMEOUT_SECONDS:g} s") from None
+        ticker.start()
+        ticker.wait()
         finished = time.monotonic()
         done.put(wire.encode(wire.RunEvent(0, "finish", tuple(robot_ids), 0)))
         token.undeclare()
@@ -83,6 +77,43 @@ def run_world(robots: int, ticks: int, namespace: str, listen: list[str], scenar
     return {"robots": robots, "ticks": ticks, "wall_seconds": finished - started, "started": started,
             "finished": finished, "obs_bytes": round(sum(map(len, observations.values())) / robots),
             "published": published}
+
+
+class _Ticker:
+    """As world/node.py's Inbox in lockstep: the callback that brings a tick's last command sends the next tick."""
+
+    def __init__(self, publishers, robots: int, ticks: int):
+        self.publishers, self.robots, self.ticks = publishers, robots, ticks
+        self.tick = self.replies = 0
+        self.lock = threading.Lock()
+        self.finished = threading.Event()
+        self.last_reply = time.monotonic()
+
+    def start(self) -> None:
+        with self.lock:
+            self.last_reply = time.monotonic()
+            self._send()
+
+    def on_command(self, sample) -> None:
+        sample.payload.to_bytes()
+        with self.lock:
+            self.last_reply = time.monotonic()
+            self.replies += 1
+            if self.replies == self.robots:
+                self.replies, self.tick = 0, self.tick + 1
+                if self.tick < self.ticks:
+                    self._send()
+                else:
+                    self.finished.set()
+
+    def _send(self) -> None:
+        for publisher, payload in self.publishers:
+            publisher.put(payload)
+
+    def wait(self) -> None:
+        while not self.finished.wait(0.5):
+            if time.monotonic() - self.last_reply > REPLY_TIMEOUT_SECONDS:
+                raise FloorError(f"a command did not come within {REPLY_TIMEOUT_SECONDS:g} s")
 
 
 def _wait_for_arrivals(arrivals: queue.SimpleQueue, robots: int, wait_recorder: bool) -> None:
