@@ -105,6 +105,16 @@ def test_observation_missing_field(field):
     assert_same_outcome(pack(body))
 
 
+INT_EDGES = [1 << 62, (1 << 62) + 1, -(1 << 62), -(1 << 62) - 1, (1 << 64) - 1, True, 0.0]
+
+
+@pytest.mark.parametrize("value", INT_EDGES, ids=repr)
+@pytest.mark.parametrize("sample,field", [(OBSERVATION, "tick"), (OBSERVATION, "stamp_ns"), (COMMAND, "tick"),
+                                          (COMMAND, "stamp_ns"), (COMMAND, "target")])
+def test_integer_fields_at_their_limits(sample, field, value):
+    assert_same_outcome(pack({**body_of(sample), field: value}))
+
+
 @pytest.mark.parametrize("laser", [
     np.full(181, 8.0, np.float32), np.zeros(0, np.float32), np.full(4, 3e38, np.float32),
     np.array([1.0, math.nan], np.float32), np.array([math.inf, 1.0], np.float32),
@@ -173,4 +183,4 @@ def test_fast_encode_matches_general_encode_for_samples(msg):
                                              carrying=False, arrival=None, final=True)],
                          ids=["observation", "command", "bare observation"])
 def test_well_formed_messages_take_the_fast_path(msg):
-    assert wire._FAST_DECODERS[type(msg)](body_of(msg)) is not None
+    assert wire._FAST_DECODERS[type(msg).__name__][1](body_of(msg)) is not None

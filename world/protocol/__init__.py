@@ -499,6 +499,14 @@ def decode(payload: bytes | bytearray | memoryview, expected: type | None = None
         body = _unpackb(payload if payload.__class__ is bytes else bytes(payload), raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types
         raise ProtocolError(f"not msgpack: {exc}") from None
+    if body.__class__ is dict:   # the messages of every tick, well formed: the checks below, written out
+        name, version = body.get("type"), body.get("v")
+        if name.__class__ is str and version.__class__ is int and version == PROTOCOL_VERSION:
+            fast = _FAST_DECODERS.get(name)
+            if fast is not None and (expected is None or expected is fast[0]):
+                msg = fast[1](body)
+                if msg is not None:
+                    return msg
     if not isinstance(body, dict):
         raise ProtocolError("message is not a map")
     version, name = body.get("v"), body.get("type")
@@ -509,11 +517,6 @@ def decode(payload: bytes | bytearray | memoryview, expected: type | None = None
         raise ProtocolError(f"unknown message type {name!r}")
     if expected is not None and cls is not expected:
         raise ProtocolError(f"expected {expected.__name__}, got {cls.__name__}")
-    fast = _FAST_DECODERS.get(cls)
-    if fast is not None:
-        msg = fast(body)
-        if msg is not None:
-            return msg
     values = {}
     for name, check in cls.CHECKS.items():
         if name not in body:
@@ -634,7 +637,9 @@ def _fast_command(body: dict) -> Command | None:
     return msg
 
 
-_FAST_DECODERS: dict[type, Any] = {Observation: _fast_observation, Command: _fast_command}
+# by type name (as the payload says it): the class and its fast decoder
+_FAST_DECODERS: dict[str, tuple[type, Any]] = {"Observation": (Observation, _fast_observation),
+                                               "Command": (Command, _fast_command)}
 
 
 def message_types() -> dict[str, type]:
