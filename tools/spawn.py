@@ -262,23 +262,19 @@ def _wait_for_listener(child: subprocess.Popen, endpoint: str, log: Path, timeou
 
 
 def _progress_bar(monitor: Monitor, world: subprocess.Popen, seconds: float, stop: threading.Event) -> None:
-    from tqdm import tqdm
+    from tools.progress import move_to, progress_bar
 
-    with tqdm(total=round(seconds), unit="sim s", desc="simulating", file=sys.stderr, dynamic_ncols=True,
-              smoothing=0.1, mininterval=0.5) as bar:
+    with progress_bar(total=round(seconds), unit="sim s", desc="simulating", smoothing=0.1) as bar:
         while world.poll() is None:
             progress = monitor.progress
             if progress is not None:
-                bar.n = min(bar.total, round(progress.stamp_ns / 1e9))
-                bar.set_postfix_str(f"{progress.robots} robots, {progress.phase}")
-                bar.refresh()
+                move_to(bar, round(progress.stamp_ns / 1e9), f"{progress.robots} robots, {progress.phase}")
             if stop.is_set():
-                bar.set_postfix_str("stopping")
+                bar.set_postfix_str("stopping", refresh=False)
             time.sleep(0.2)
         progress = monitor.progress
         if progress is not None:
-            bar.n = min(bar.total, round(progress.stamp_ns / 1e9))
-            bar.refresh()
+            move_to(bar, round(progress.stamp_ns / 1e9))
 
 
 def cmd_run(args) -> int:
@@ -346,11 +342,10 @@ def cmd_run(args) -> int:
 
 
 def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float, run_dir: Path) -> int:
-    from tqdm import tqdm
-
     from robot_agent.node import AgentOptions
     from tools.inproc import run_inproc
     from tools.cli import load_scenario
+    from tools.progress import move_to, progress_bar
     from tools.recorder import RecordingWriter
 
     scenario = load_scenario(args)
@@ -372,18 +367,16 @@ def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float,
         if key.startswith(events_prefix):
             monitor.events.append(wire.decode(payload))
 
-    with tqdm(total=round(seconds), unit="sim s", desc="simulating (inproc)", file=sys.stderr,
-              mininterval=0.5) as bar:
+    with progress_bar(total=round(seconds), unit="sim s", desc="simulating (inproc)") as bar:
         def on_tick(loop) -> None:
             if loop.world.tick % 50 == 0:
-                bar.n = round(loop.world.stamp_ns / 1e9)
-                bar.refresh()
+                move_to(bar, round(loop.world.stamp_ns / 1e9))
         try:
             run_inproc(scenario, options, args.seed, seconds, args.namespace, sink, on_tick)
         finally:
             if writer is not None:
                 writer.finish()
-        bar.n = bar.total
+        move_to(bar, bar.total)
     return _report(monitor, run_dir, recording, 0)
 
 

@@ -446,7 +446,7 @@ def run_trials(specs: list[TrialSpec], jobs: int | None = None, desc: str = "tri
     whose result.json exists is not run again. On Ctrl-C the running trials are stopped and the finished ones'
     files stay.
     """
-    from tqdm import tqdm
+    from tools.progress import progress_bar
 
     jobs = max(1, jobs or os.cpu_count() or 1)
     results: list[dict | None] = [None] * len(specs)
@@ -454,8 +454,7 @@ def run_trials(specs: list[TrialSpec], jobs: int | None = None, desc: str = "tri
         for i, spec in enumerate(specs):
             results[i] = finished_result(spec)
     todo = [i for i, r in enumerate(results) if r is None]
-    with tqdm(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="trial", file=sys.stderr,
-              dynamic_ncols=True, mininterval=0.5) as bar:
+    with progress_bar(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="trial") as bar:
         def done(i: int, result: dict) -> None:
             results[i] = result
             bar.update(1)
