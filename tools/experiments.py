@@ -231,15 +231,21 @@ def machine() -> dict:
             "processor": platform.processor() or platform.machine()}
 
 
-def code_fingerprint() -> dict:
-    """The git commit and a hash of the simulator's and agents' sources now, so mixed code versions show."""
+# What decides a trial's outcome: the simulator, the agents, and the code that builds and runs trials. Reports,
+# figures and the command line are left out, so editing them does not mark the phases of a batch as mixed.
+TRIAL_SOURCES = ("world", "robot_agent", "tools/inproc.py", "tools/trials.py", "tools/experiments.py",
+                 "tools/calibrate.py")
+
+
+def code_fingerprint(root: Path | None = None) -> dict:
+    """The git commit and a hash of the sources a trial runs (TRIAL_SOURCES), so mixed code versions show."""
     import hashlib
     import subprocess
 
-    root = Path(__file__).resolve().parent.parent
+    root = root or Path(__file__).resolve().parent.parent
     digest = hashlib.sha256()
-    for path in sorted(p for d in ("world", "robot_agent", "tools") for p in (root / d).rglob("*")
-                       if p.suffix in (".py", ".toml") and p.is_file()):
+    files = [p for name in TRIAL_SOURCES for p in ([root / name] if name.endswith(".py") else (root / name).rglob("*"))]
+    for path in sorted(p for p in files if p.suffix in (".py", ".toml") and p.is_file()):
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     try:
