@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import struct
 import time
@@ -43,6 +44,7 @@ class Client:
         self.times: list[int] = []
         self.server_info: dict | None = None
         self.other: list[dict] = []   # status messages and anything else
+        self.resubscribed = 0         # subscriptions the server refused and we made again
 
     def pump(self, timeout: float) -> None:
         frame = self.ws.recv(timeout=timeout)
@@ -59,15 +61,25 @@ class Client:
         if message["op"] == "serverInfo":
             self.server_info = message
         elif message["op"] == "advertise":
-            new = []
             for channel in message["channels"]:
                 self.channels[channel["id"]] = channel
-                subscription = len(self.subscriptions) + 1
-                self.subscriptions[subscription] = channel["id"]
-                new.append({"id": subscription, "channelId": channel["id"]})
-            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            self._subscribe([channel["id"] for channel in message["channels"]])
         else:
             self.other.append(message)
+            # foxglove-sdk 0.30 sends an advertisement before it records the channels for this client, so a
+            # subscribe that comes back at once can be refused; the app's answer is to subscribe again.
+            refused = re.fullmatch(r"Unknown channel ID: (\d+)", str(message.get("message", "")))
+            if message["op"] == "status" and refused and int(refused[1]) in self.channels:
+                self.resubscribed += 1
+                self._subscribe([int(refused[1])])
+
+    def _subscribe(self, channel_ids: list[int]) -> None:
+        new = []
+        for channel_id in channel_ids:
+            subscription = len(self.subscriptions) + 1
+            self.subscriptions[subscription] = channel_id
+            new.append({"id": subscription, "channelId": channel_id})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
 
     def topics(self) -> dict[str, dict]:
         return {channel["topic"]: channel for channel in self.channels.values()}
@@ -88,6 +100,7 @@ def test_view_serves_the_foxglove_channels_of_a_live_run(net, processes):
                  and client.messages.get("/arena"),   # sent before we subscribed: it must come again
                  "SceneUpdate, arena, group and laser messages")
 
+    print(f"subscriptions refused by the server and made again: {client.resubscribed}")
     assert client.server_info is not None and "time" in client.server_info["capabilities"]
     topics = client.topics()
     assert {"/arena", "/scene", "/tf", "/group", "/robot/r0/laser", "/robot/r1/laser"} <= set(topics)
