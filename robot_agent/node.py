@@ -85,10 +85,11 @@ def run(options: AgentOptions, stop: threading.Event) -> int:
 
 def _run(options: AgentOptions, stop: threading.Event) -> int:
     keys = wire.Keys(options.namespace)
-    config = session_config("client", connect=list(options.connect), lease_ms=AGENT_LEASE_MS,
-                            config_file=options.zenoh_config)
-    with open_session(config, options.wait_seconds) as session:
-        agent = build_agent(options, fetch_config(session, keys, options.wait_seconds))
+    zenoh_config = session_config("client", connect=list(options.connect), lease_ms=AGENT_LEASE_MS,
+                                  config_file=options.zenoh_config)
+    with open_session(zenoh_config, options.wait_seconds) as session:
+        config = fetch_config(session, keys, options.wait_seconds)
+        agent = build_agent(options, config)
         block = zenoh.CongestionControl.BLOCK
         cmd_pub = CountingPublisher(session.declare_publisher(keys.cmd(options.robot_id), congestion_control=block))
         status_pub = CountingPublisher(
@@ -99,12 +100,14 @@ def _run(options: AgentOptions, stop: threading.Event) -> int:
         # that has seen the token; without it an agent never learnt that the world went away.
         session.liveliness().declare_subscriber(keys.alive_world, server.on_world_liveliness, history=True)
         # Subscribers first, token last: the world gives us a body only once we can hear it.
-        token = session.liveliness().declare_token(keys.alive_robot(options.robot_id))
+        presence = Presence(session, keys.alive_robot(options.robot_id))
+        presence.show()
+        rejoin = Rejoin(server, presence, session, keys, options, config.scenario)
         try:
-            return wait_for_the_end(server, options, stop)
+            return wait_for_the_end(server, options, stop, rejoin)
         finally:
             server.close()
-            token.undeclare()
+            presence.hide()
             report_published(options.robot_id, {keys.cmd(options.robot_id): cmd_pub.count,
                                                 keys.status(options.robot_id): status_pub.count})
 
@@ -126,7 +129,7 @@ def report_published(robot_id: str, counts: dict[str, int]) -> None:
     print(json.dumps({"robot": robot_id, "published": counts}), file=sys.stderr, flush=True)
 
 
-WORLD_LOST = "world lost"
+WORLD_LOST, WORLD_BACK = "world lost", "world back"
 
 
 class ObservationServer:
@@ -142,7 +145,7 @@ class ObservationServer:
         self.agent = agent
         self.cmd_pub, self.status_pub = cmd_pub, status_pub
         self.options = options
-        self.ends: queue.SimpleQueue = queue.SimpleQueue()   # exit statuses, or WORLD_LOST
+        self.ends: queue.SimpleQueue = queue.SimpleQueue()   # exit statuses, WORLD_LOST, WORLD_BACK
         self.lock = threading.Lock()
         self.bad = 0
         self.closed = False
@@ -174,8 +177,11 @@ class ObservationServer:
             self.last_save = time.monotonic()
 
     def on_world_liveliness(self, sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:
-            self.ends.put(WORLD_LOST)
+        self.ends.put(WORLD_LOST if sample.kind == zenoh.SampleKind.DELETE else WORLD_BACK)
+
+    def replace_agent(self, agent: Agent) -> None:
+        with self.lock:
+            self.agent = agent
 
     def close(self) -> None:
         """No more answers; the Q-table as the last one left it is saved."""
@@ -184,13 +190,82 @@ class ObservationServer:
             save(self.agent, self.options.save_qtable)
 
 
-def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: threading.Event) -> int:
-    """The exit status: 0 after the final observation or a stop request, 3 on the world's loss if asked."""
+class Presence:
+    """The robot's liveliness token, which is what makes a world give it a body. It is withdrawn while there is
+    no world, so that a world that comes back (Zenoh reconnects by itself) admits the robot only once the agent
+    has that world's map."""
+
+    def __init__(self, session, key: str):
+        self.session, self.key, self.token = session, key, None
+
+    def show(self) -> None:
+        if self.token is None:
+            self.token = self.session.liveliness().declare_token(self.key)
+
+    def hide(self) -> None:
+        if self.token is not None:
+            self.token.undeclare()
+            self.token = None
+
+
+class Rejoin:
+    """What the agent does when a world appears after the loss of the last one: read its config, carry on (on
+    the new map, if it is another scenario with the same tasks, keeping what was learnt), and show itself."""
+
+    def __init__(self, server: ObservationServer, presence: Presence, session, keys: wire.Keys,
+                 options: AgentOptions, scenario: dict):
+        self.server, self.presence, self.session, self.keys = server, presence, session, keys
+        self.options, self.scenario = options, scenario
+
+    def lost(self) -> None:
+        self.presence.hide()
+
+    def back(self) -> int | None:
+        """None when the robot rejoined; an exit status when it cannot."""
+        agent = self.server.agent
+        try:
+            config = fetch_config(self.session, self.keys, self.options.wait_seconds)
+        except TimeoutError as exc:
+            log.error("%s: a world came back but %s; exiting", agent.robot_id, exc)
+            return 3
+        if config.scenario != self.scenario:
+            scenario = from_dict(config.scenario)
+            if actions_of(scenario) != agent.actions:
+                log.error("%s: the new world's tasks differ from those this agent learnt; exiting", agent.robot_id)
+                return 4
+            self.server.replace_agent(on_new_map(agent, scenario))
+            self.scenario = config.scenario
+            log.warning("%s: the new world runs another scenario; carrying on with its map", agent.robot_id)
+        self.presence.show()
+        log.warning("%s: a world is back; rejoining", agent.robot_id)
+        return None
+
+
+def on_new_map(agent: Agent, scenario: Scenario) -> Agent:
+    """The same robot in another scenario with the same tasks: its policy (Q-table, random state), motor random
+    state and tally carry over; everything derived from the map is rebuilt."""
+    moved = Agent(agent.robot_id, scenario, agent.policy, agent.rng)
+    moved.tally = agent.tally
+    return moved
+
+
+def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: threading.Event,
+                     rejoin: Rejoin | None = None) -> int:
+    """The exit status: 0 after the final observation or a stop request, 3 on the world's loss if asked (or if
+    a world comes back without answering), 4 if a world that comes back has other tasks."""
     robot_id = server.agent.robot_id
+    lost = False
     while not stop.is_set():
         try:
             end = server.ends.get(timeout=0.25)
         except queue.Empty:
+            continue
+        if end == WORLD_BACK:
+            if lost and rejoin is not None:
+                status = rejoin.back()
+                if status is not None:
+                    return status
+            lost = False
             continue
         if end != WORLD_LOST:
             return end
@@ -198,6 +273,9 @@ def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: thr
             log.error("%s: the world went away; exiting as asked", robot_id)
             return 3
         log.warning("%s: the world went away; waiting for it to come back", robot_id)
+        lost = True
+        if rejoin is not None:
+            rejoin.lost()
     return 0
 
 

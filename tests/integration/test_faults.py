@@ -13,6 +13,7 @@ import signal
 import statistics
 import subprocess
 import time
+from dataclasses import replace
 from datetime import datetime
 
 import pytest
@@ -20,6 +21,7 @@ import pytest
 from robot_agent.agent import actions_of
 from robot_agent.node import AGENT_LEASE_MS
 from robot_agent.policies import load_qtable
+from tools.bench import scenario_toml
 from tools.info import recover
 from tools.recorder import RECORDING_EPOCH_NS, read_recording
 from world import protocol as wire
@@ -255,3 +257,44 @@ def test_lockstep_recording_stopped_cleanly_holds_exactly_what_each_process_publ
     print(f"{stop_signal}: published and recorded {sum(published.values())} messages on {len(published)} keys: "
           + json.dumps(published))
     assert recorded == published
+
+
+def _other_scenario(change: str) -> Scenario:
+    """The paper's world with its beacons moved 0.3 m inward ("map"), or with the two circuits swapped ("tasks")."""
+    paper = Scenario()
+    if change == "map":
+        middle = paper.arena.width / 2
+        beacons = tuple(replace(b, x=b.x + (0.3 if b.x < middle else -0.3)) for b in paper.beacons)
+    else:
+        beacons = tuple(replace(b, circuit=3 - b.circuit) for b in paper.beacons)
+    return replace(paper, beacons=beacons)
+
+
+@pytest.mark.parametrize("change", ["map", "tasks"])
+def test_an_agent_whose_world_comes_back_with_another_scenario_takes_its_map_or_exits(net, processes, tmp_path,
+                                                                                    change):
+    other = tmp_path / "other.toml"
+    other.write_text(scenario_toml(_other_scenario(change)))
+    processes.append(world := net.world("--robots", "1", "--sim-seconds", "100000"))
+    with net.session() as session:
+        listener = TimedListener(session, net.keys)
+        observer = session.liveliness().declare_token(net.keys.alive_recorder)   # as in the restart test above
+        processes.append(agent := net.agent("r0"))
+        _wait_ticks(listener, 20, "the run to start")
+        world.kill()
+        world.wait(10)
+        processes.append(successor := net.world("--robots", "1", "--sim-seconds", "100000", "--wait-recorder",
+                                                "--scenario", str(other)))
+        back_at = time.monotonic()
+        if change == "tasks":
+            assert agent.wait(60) == 4
+        else:
+            wait_until(lambda: listener.of(wire.JoinEvent, "r0", back_at), 60, "r0 to join the new world")
+            _wait_ticks(listener, 20, "the new world to step with r0")
+            successor.send_signal(signal.SIGINT)
+            assert successor.wait(30) == 0
+            assert agent.wait(15) == 0
+        observer.undeclare()
+    said = agent.stderr.read().decode()
+    expected = "tasks differ from those this agent learnt" if change == "tasks" else "carrying on with its map"
+    assert expected in said and "Traceback" not in said, said
