@@ -168,7 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_network(world, listen=True)
 
     agent = commands.add_parser("agent", help="one robot agent process",
-                                description="One robot: sees only its own observations and answers with commands.")
+                                description="One robot: sees only its own observations and answers with commands. "
+                                "If the world goes away the agent waits, and rejoins a world that comes back once "
+                                "it has read its config (another map with the same tasks is taken on, keeping the "
+                                "Q-table). Exit status: 0 at the run's end or on SIGINT/SIGTERM, 2 bad input, 3 the "
+                                "world went away (with --exit-on-world-loss) or came back without answering, 4 a "
+                                "world came back with other tasks.")
     agent.add_argument("--id", type=robot_id, required=True, help="robot id, e.g. r3")
     add_agent_options(agent)
     agent.add_argument("--circuit", type=positive_int, default=1, help="with --controller static: the circuit")
