@@ -505,7 +505,9 @@ def _warn_truncated(path: Path, yielded: int, reason: str) -> None:
 # ---------------------------------------------------------------- command line
 class _OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        from tools.cli import one_line   # a file name with a line break in it cannot split the error line
+
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see --help)\n")
 
 
 def _parser() -> argparse.ArgumentParser:

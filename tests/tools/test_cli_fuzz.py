@@ -145,6 +145,7 @@ def test_the_stubs_are_reached_by_valid_input(workdir):
     ["--log-level", "ERROR", "record", "-o", "adir"],
     ["render", ""],                                  # once a ValueError traceback: no name to derive the output from
     ["render", "."],
+    ["record", "-o", "0", "\x85"],                   # the recorder's own parser once printed a NEL raw: two lines
 ])
 def test_inputs_the_fuzz_found(argv, workdir):
     with stubbed_edges(workdir):
