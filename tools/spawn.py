@@ -274,7 +274,7 @@ def _progress_bar(monitor: Monitor, world: subprocess.Popen, seconds: float, sto
             time.sleep(0.2)
         progress = monitor.progress
         if progress is not None:
-            move_to(bar, round(progress.stamp_ns / 1e9))
+            move_to(bar, round(progress.stamp_ns / 1e9), f"{progress.robots} robots, {progress.phase}")
 
 
 def cmd_run(args) -> int:
