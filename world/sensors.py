@@ -55,6 +55,29 @@ def relative_bearing(frames: np.ndarray, offset: np.ndarray) -> np.ndarray:
     return wrap_angle(np.arctan2(cos * oy - sin * ox, cos * ox + sin * oy))
 
 
+def _block_hits(low: np.ndarray, high: np.ndarray, centre: np.ndarray, inverse: np.ndarray) -> np.ndarray:
+    """(N, beams) range at which each beam (from `centre`, with 1 / direction `inverse`, (N, 2, beams)) meets the
+    axis-aligned block low..high ((2, 1) corners), inf where it misses: a beam from outside meets it where it
+    enters, from inside where it leaves."""
+    t1, t2 = (low - centre) * inverse, (high - centre) * inverse
+    near, far = np.fmin(t1, t2), np.fmax(t1, t2)
+    near, far = np.maximum(near[:, 0], near[:, 1]), np.minimum(far[:, 0], far[:, 1])
+    t = np.where(near >= 0.0, near, far)
+    return np.where((near <= far) & (far >= 0.0), t, _INF)
+
+
+def _cuts(low: np.ndarray, high: np.ndarray, origin: np.ndarray, step: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """True where a sight line (origin + u step, both in the occluder's frame, x and y on the last axis) crosses
+    the rectangle low..high before the line parameter `reach`; a line that starts inside meets it where it
+    leaves, and a line along a wall's own line gets nan: no crossing."""
+    t1 = (low - origin) / step
+    t2 = (high - origin) / step
+    lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)
+    near = np.maximum(lo[..., 0], lo[..., 1])
+    far = np.minimum(hi[..., 0], hi[..., 1])
+    return (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
+
+
 def axis_rectangles(segments) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, ...]]]:
     """Split wall segments into axis-aligned rectangles that four of them close exactly, as
     (x_min, y_min, x_max, y_max), and the segments left over."""
@@ -352,15 +375,11 @@ class SensorModel:
             ranges = np.fmin(exits[:, 0], exits[:, 1])
         else:
             ranges = self._box_entry_or_exit(centre, direction)
-        if n >= self.cull_min_robots and self._blocks:
+        if n >= self.cull_min_robots:
             self._add_block_ranges_culled(ranges, g, centre, inverse)
-        for low, high in (self._blocks if n < self.cull_min_robots else ()):
-            # slab test: a beam from outside meets a block where it enters it (from inside, where it leaves)
-            t1, t2 = (low - centre) * inverse, (high - centre) * inverse
-            near, far = np.fmin(t1, t2), np.fmax(t1, t2)
-            near, far = np.maximum(near[:, 0], near[:, 1]), np.minimum(far[:, 0], far[:, 1])
-            t = np.where(near >= 0.0, near, far)
-            np.fmin(ranges, np.where((near <= far) & (far >= 0.0), t, _INF), out=ranges)
+        else:
+            for low, high in self._blocks:
+                np.fmin(ranges, _block_hits(low, high, centre, inverse), out=ranges)
         if self._loose:
             # ray o + t d against wall a + u e, w = a - o: t = (w x e) / (d x e), u = (w x d) / (d x e)
             dx, dy = direction[:, 0:1], direction[:, 1:2]                               # (N, 1, beams)
@@ -386,12 +405,7 @@ class SensorModel:
             rows = (dx * dx + dy * dy <= reach).nonzero()[0]
             if not len(rows):
                 continue
-            c, inv = centre[rows], inverse[rows]
-            t1, t2 = (low - c) * inv, (high - c) * inv
-            near, far = np.fmin(t1, t2), np.fmax(t1, t2)
-            near, far = np.maximum(near[:, 0], near[:, 1]), np.minimum(far[:, 0], far[:, 1])
-            t = np.where(near >= 0.0, near, far)
-            ranges[rows] = np.fmin(ranges[rows], np.where((near <= far) & (far >= 0.0), t, _INF))
+            ranges[rows] = np.fmin(ranges[rows], _block_hits(low, high, centre[rows], inverse[rows]))
 
     def _box_entry_or_exit(self, centre: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """The general slab test against the arena box, for centres on or outside its edge."""
@@ -408,24 +422,12 @@ class SensorModel:
         tested against it: every (viewer, target) window is padded to the widest one (repeating its last beam)
         so that the slab tests of all of them run as one (pairs, width) array.
         """
-        n, beams, shifts = g.n, self._beams, len(self.window_shifts)
-        radius, inside = self.body_radius, g.overlap
-        distance, bearing = g.distance[:, :n], g.bearing[:, :n]
-        near = distance < self._max_range + radius
-        # (without overlap every other centre is outside the circumcircle, so radius / distance < 1)
-        half = np.arcsin(np.minimum(radius / distance, 1.0) if inside else radius / distance)
-        half = half * self._beams_per_radian + _WINDOW_MARGIN
-        centre = bearing * self._beams_per_radian - self._first_beam
+        n, shifts = g.n, len(self.window_shifts)
+        distance = g.distance[:, :n]
+        near = distance < self._max_range + self.body_radius
+        lo, hi = self._beam_windows(distance, g.bearing[:, :n], g.overlap)
         if shifts > 1:
-            centre = centre[..., None] + self.window_shifts * self._beams_per_radian
-            half, near = half[..., None], near[..., None]
-        lo = np.maximum(np.ceil(centre - half), 0.0)
-        hi = np.minimum(np.floor(centre + half), beams - 1)
-        if inside:
-            # when inside, one window (the unshifted one) covers every beam and the others none
-            within = distance <= radius if shifts == 1 else (distance <= radius)[..., None]
-            lo = np.where(within, 0.0, lo)
-            hi = np.where(within, self._window_whole if shifts > 1 else beams - 1, hi)
+            near = near[..., None]
         flat = ((hi >= lo) & near).ravel().nonzero()[0]
         if not len(flat):
             return
@@ -436,28 +438,34 @@ class SensorModel:
         self._beam_hits(ranges, g, pair, lo.ravel()[flat].astype(np.int64), hi.ravel()[flat].astype(np.int64),
                         turn, origin)
 
-    def _add_robot_hits_culled(self, ranges: np.ndarray, g: _Geometry) -> None:
-        """_add_robot_hits for many robots: the window arithmetic only for the pairs within laser range, and the
-        slab tests in groups of similar window width instead of all padded to the widest."""
-        n, beams, shifts = g.n, self._beams, len(self.window_shifts)
-        radius, inside = self.body_radius, g.overlap
-        near = (g.distance[:, :n] < self._max_range + radius).ravel().nonzero()[0]    # viewer * n + target
-        if not len(near):
-            return
-        distance = g.distance[:, :n].ravel()[near]
-        bearing = g.bearing[:, :n].ravel()[near]
+    def _beam_windows(self, distance: np.ndarray, bearing: np.ndarray, inside: bool) -> tuple[np.ndarray, ...]:
+        """First and last beam (as floats; lo > hi: none) of the angular window of each target's circumcircle at
+        `distance` and `bearing` from its viewer; with a field over 180 deg, one window per shift on a last axis."""
+        beams, shifts, radius = self._beams, len(self.window_shifts), self.body_radius
+        # (without overlap every other centre is outside the circumcircle, so radius / distance < 1)
         half = np.arcsin(np.minimum(radius / distance, 1.0) if inside else radius / distance)
         half = half * self._beams_per_radian + _WINDOW_MARGIN
         centre = bearing * self._beams_per_radian - self._first_beam
         if shifts > 1:
-            centre = centre[:, None] + self.window_shifts * self._beams_per_radian
-            half = half[:, None]
+            centre = centre[..., None] + self.window_shifts * self._beams_per_radian
+            half = half[..., None]
         lo = np.maximum(np.ceil(centre - half), 0.0)
         hi = np.minimum(np.floor(centre + half), beams - 1)
         if inside:
-            within = distance <= radius if shifts == 1 else (distance <= radius)[:, None]
+            # when inside, one window (the unshifted one) covers every beam and the others none
+            within = distance <= radius if shifts == 1 else (distance <= radius)[..., None]
             lo = np.where(within, 0.0, lo)
             hi = np.where(within, self._window_whole if shifts > 1 else beams - 1, hi)
+        return lo, hi
+
+    def _add_robot_hits_culled(self, ranges: np.ndarray, g: _Geometry) -> None:
+        """_add_robot_hits for many robots: the window arithmetic only for the pairs within laser range, and the
+        slab tests in groups of similar window width instead of all padded to the widest."""
+        n, beams, shifts = g.n, self._beams, len(self.window_shifts)
+        near = (g.distance[:, :n] < self._max_range + self.body_radius).ravel().nonzero()[0]  # viewer * n + target
+        if not len(near):
+            return
+        lo, hi = self._beam_windows(g.distance[:, :n].ravel()[near], g.bearing[:, :n].ravel()[near], g.overlap)
         flat = (hi >= lo).ravel().nonzero()[0]
         if not len(flat):
             return
@@ -555,19 +563,12 @@ class SensorModel:
         m, count = origin.shape
         origin = origin.view(np.float64).reshape(m, count, 2)
         step = step.view(np.float64).reshape(m, count, 2)
-        t1 = (occluders.low - origin) / step
-        t2 = (occluders.high - origin) / step
-        lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)      # a line along a wall's own line gets nan: no crossing
-        near = np.maximum(lo[..., 0], lo[..., 1])
-        far = np.minimum(hi[..., 0], hi[..., 1])
         # where each line's crossing must come to count: 1 (its end), before a beacon by the tolerance,
         # and -inf for the two robots it joins
         reach = occluders.reach_of(pair)
         if with_beacons:
             reach[:, :occluders.static] = ((length - layout.tolerance[pair % layout.columns]) / length)[:, None]
-        # a line that starts inside a rectangle meets it where it leaves
-        hit = (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
-        return np.logical_or.reduce(hit, axis=1)
+        return np.logical_or.reduce(_cuts(occluders.low, occluders.high, origin, step, reach), axis=1)
 
     def _sight_blocked_culled(self, g: _Geometry, occluders: _Occluders, pair: np.ndarray, length: np.ndarray,
                               with_beacons: bool) -> np.ndarray:
@@ -613,15 +614,9 @@ class SensorModel:
         turn = turns[occ]
         origin = ((start[lines] - centres[occ]) * turn).view(np.float64).reshape(-1, 2)
         step = (step_world[lines] * turn).view(np.float64).reshape(-1, 2)
-        t1 = (occluders.low[occ] - origin) / step
-        t2 = (occluders.high[occ] - origin) / step
-        lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)
-        near = np.maximum(lo[:, 0], lo[:, 1])
-        far = np.minimum(hi[:, 0], hi[:, 1])
         reach = np.ones(len(lines))
         if with_beacons:
             static_reach = (length - layout.tolerance[other]) / length
             reach[:len(line_s)] = static_reach[line_s]
-        hit = (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
-        blocked[lines[hit]] = True
+        blocked[lines[_cuts(occluders.low[occ], occluders.high[occ], origin, step, reach)]] = True
         return blocked
