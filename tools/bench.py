@@ -186,10 +186,10 @@ class _Run:
 
     def wait_listening(self, name: str) -> None:
         from tools.cli import UsageError
-        from tools.spawn import _wait_for_listener
+        from tools.spawn import wait_for_listener
 
         try:
-            _wait_for_listener(self.group.children[name], self.endpoint, self.dir / f"{name}.log")
+            wait_for_listener(self.group.children[name], self.endpoint, self.dir / f"{name}.log")
         except UsageError as exc:
             raise BenchError(str(exc)) from None
 

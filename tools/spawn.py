@@ -127,8 +127,7 @@ def _python(*args: str) -> list[str]:
 def agent_argv(robot_id: str, circuit: int, args, connect: list[str], zenoh_config: Path | None = None) -> list[str]:
     argv = _python("agent", "--id", robot_id, "--controller", args.controller, "--circuit", str(circuit),
                    "--seed", str(args.seed), "--namespace", args.namespace, "--wait", str(args.wait))
-    if zenoh_config is not None:   # a file name only: credentials never go on a command line `ps` shows
-        argv += ["--zenoh-config", str(zenoh_config)]
+    argv += _config_args(zenoh_config)   # a file name only: credentials never go on a command line `ps` shows
     for ep in connect:
         argv += ["--connect", ep]
     if args.qtables is not None:
@@ -194,8 +193,7 @@ class ProcessGroup:
 def _world_argv(args, listen: list[str], seconds: float, zenoh_config: Path | None) -> list[str]:
     argv = _python("world", "--robots", str(args.robots), "--seed", str(args.seed), "--clock", args.clock,
                    "--speed", str(args.speed), "--sim-seconds", str(seconds), "--namespace", args.namespace)
-    if zenoh_config is not None:
-        argv += ["--zenoh-config", str(zenoh_config)]
+    argv += _config_args(zenoh_config)
     for ep in listen:
         argv += ["--listen", ep]
     for ep in args.connect or []:
@@ -244,7 +242,7 @@ def _wait_for_token(session, key: str, child: subprocess.Popen, timeout: float) 
     raise UsageError(f"nothing offered {key} within {timeout:.0f} s")
 
 
-def _wait_for_listener(child: subprocess.Popen, endpoint: str, log: Path, timeout: float = 30.0) -> None:
+def wait_for_listener(child: subprocess.Popen, endpoint: str, log: Path, timeout: float = 30.0) -> None:
     """Until the world accepts connections; if it dies first, say why in one line."""
     host, _, port = endpoint.partition("/")[2].rpartition(":")
     deadline = time.monotonic() + timeout
@@ -310,7 +308,7 @@ def cmd_run(args) -> int:
     monitor = Monitor(keys)
     try:
         world = group.start("world", _world_argv(args, listen, seconds, configs.world))
-        _wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
+        wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
         with open_session(session_config("client", connect=connect, config_file=configs.operator), 15.0) as session:
             session.declare_subscriber(keys.all_events, monitor.on_event)
             session.declare_subscriber(keys.progress, monitor.on_progress)
