@@ -32,7 +32,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tools.cli import UsageError, positive_float, positive_int
+from tools.cli import UsageError, non_negative_float, positive_float, positive_int
 
 ROBOTS = 6
 PAPER_INTERFERENCE = {3: 4.0, 4: 6.0}   # Section 4.1: i(n, 3) ~ 4 and i(n, 4) ~ 6 avoidances per traversal
@@ -41,16 +41,6 @@ AFTER_WARMUP, WHOLE_TRIAL, MIXED = "after the warm-up", "over the whole trial", 
 
 
 # ---------------------------------------------------------------- arguments
-def non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0 <= value < math.inf:
-        raise argparse.ArgumentTypeError(f"must be zero or a positive number, got {text}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     duration = parser.add_mutually_exclusive_group()
     duration.add_argument("--sim-hours", type=positive_float, default=None, metavar="H",
