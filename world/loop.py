@@ -32,7 +32,7 @@ class RejectCounts:
 
     @property
     def total(self) -> int:
-        return self.undecodable + self.wrong_robot + self.unknown_robot + self.stale + self.bad_values
+        return sum(self.by_reason().values())
 
     def by_reason(self) -> dict[str, int]:
         return {reason: getattr(self, reason) for reason in REJECT_REASONS}
