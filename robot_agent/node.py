@@ -250,7 +250,7 @@ def on_new_map(agent: Agent, scenario: Scenario) -> Agent:
 
 
 def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: threading.Event,
-                     rejoin: Rejoin | None = None) -> int:
+                     rejoin: Rejoin) -> int:
     """The exit status: 0 after the final observation or a stop request, 3 on the world's loss if asked (or if
     a world comes back without answering), 4 if a world that comes back has other tasks."""
     robot_id = server.agent.robot_id
@@ -261,7 +261,7 @@ def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: thr
         except queue.Empty:
             continue
         if end == WORLD_BACK:
-            if lost and rejoin is not None:
+            if lost:
                 status = rejoin.back()
                 if status is not None:
                     return status
@@ -274,8 +274,7 @@ def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: thr
             return 3
         log.warning("%s: the world went away; waiting for it to come back", robot_id)
         lost = True
-        if rejoin is not None:
-            rejoin.lost()
+        rejoin.lost()
     return 0
 
 
