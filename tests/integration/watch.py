@@ -6,7 +6,9 @@ import os
 import subprocess
 import threading
 import time
+from pathlib import Path
 
+from tools.bench import memory_status_kb
 from world import protocol as wire
 
 
@@ -46,11 +48,10 @@ def cpu_seconds(pid: int) -> float:
 
 
 def rss_kib(pid: int) -> int:
-    with open(f"/proc/{pid}/status") as status:
-        for line in status:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise AssertionError(f"no VmRSS for {pid}")
+    memory = memory_status_kb(Path(f"/proc/{pid}/status"))
+    if "VmRSS" not in memory:
+        raise AssertionError(f"no VmRSS for {pid}")
+    return memory["VmRSS"]
 
 
 def open_files(pid: int) -> int:
