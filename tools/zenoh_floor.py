@@ -95,7 +95,7 @@ class _Ticker:
             self._send()
 
     def on_command(self, sample) -> None:
-        sample.payload.to_bytes()
+        sample.payload.to_bytes()   # the copy the world makes of each command
         with self.lock:
             self.last_reply = time.monotonic()
             self.replies += 1
@@ -142,7 +142,7 @@ def run_agent(robot_id: str, namespace: str, connect: list[str], wait_seconds: f
         cmd_pub = session.declare_publisher(keys.cmd(robot_id), congestion_control=zenoh.CongestionControl.BLOCK)
 
         def answer(sample) -> None:   # in Zenoh's callback, as the real agent answers
-            sample.payload.to_bytes()
+            sample.payload.to_bytes()   # the copy a real agent makes of each observation
             cmd_pub.put(reply)
             sent[0] += 1
 
