@@ -178,10 +178,7 @@ class RecordingWriter:
         # messages, and the next flush, at most a second later, takes them along.
 
     def _foxglove_schema_for(self, name: str) -> int:
-        if name not in self._schemas:
-            data = json.dumps(foxglove.schema(name)).encode()
-            self._schemas[name] = self._mcap.register_schema(name, SchemaEncoding.JSONSchema, data)
-        return self._schemas[name]
+        return self._schema_id(name, lambda: json.dumps(foxglove.schema(name)).encode())
 
     def maybe_flush(self) -> None:
         """Flush when enough messages or enough time went by; call it also while idle."""
@@ -220,10 +217,12 @@ class RecordingWriter:
         return channel_id
 
     def _schema_for(self, message_cls: type) -> int:
-        name = message_cls.__name__
+        return self._schema_id(message_cls.__name__, lambda: json.dumps(json_schema(message_cls), indent=1).encode())
+
+    def _schema_id(self, name: str, encoded: Callable[[], bytes]) -> int:
+        """The id of the JSON Schema `name`, registered on first use (protocol and Foxglove names never clash)."""
         if name not in self._schemas:
-            data = json.dumps(json_schema(message_cls), indent=1).encode()
-            self._schemas[name] = self._mcap.register_schema(name, SchemaEncoding.JSONSchema, data)
+            self._schemas[name] = self._mcap.register_schema(name, SchemaEncoding.JSONSchema, encoded())
         return self._schemas[name]
 
 
@@ -341,8 +340,8 @@ def record(output: Path, namespace: str, connect: list[str], stop: threading.Eve
     """
     keys = Keys(namespace)
     inbox: queue.Queue = queue.Queue()
-    config = session_config("client", connect=connect, config_file=zenoh_config)
-    with open_session(config, wait_seconds) as session:
+    settings = session_config("client", connect=connect, config_file=zenoh_config)
+    with open_session(settings, wait_seconds) as session:
         with RecordingWriter(output, metadata={"namespace": namespace}, foxglove=foxglove) as writer:
             subscriber = session.declare_subscriber(keys.everything, enqueue_into(inbox))
             config = ConfigCapture(session, keys, writer)
