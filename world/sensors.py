@@ -1,16 +1,14 @@
-"""Every robot's laser, beacon-finder and colour-blob readings from ground-truth poses, vectorised with numpy.
+"""Every robot's laser, beacon-finder and colour-blob readings from ground-truth poses.
 Pure geometry, no I/O and no physics engine, so the world, tests and offline tools all get identical readings.
 
-Written for few numpy calls per tick: at these sizes (a handful of robots, 181 beams) a call costs about a
-microsecond, more than its arithmetic. So:
-- everything static is computed once, including which inner walls close an axis-aligned rectangle (a block):
-  a beam or a sight line meets such a block where it enters it, one slab test instead of four segment tests;
-- positions and headings are complex numbers, so every change of frame is one product;
-- the robot-to-robot (and robot-to-beacon) offsets, distances and bearings of a tick are computed once and shared
-  by the laser and both finders;
-- the sight lines of the beacon finder and of the blob finder are tested together, in one pass, against every
-  block, wall and robot (the arena's own walls cannot cut a line between points inside it, so they are skipped
-  whenever every robot is inside).
+The per-tick geometry shared by all sensors (offsets, distances and bearings between robots and beacons) is
+computed with numpy, a few calls for all robots at once. The loops over beams and sight lines are compiled
+(world/sensor_kernels.py), because at these sizes (a handful of robots, 181 beams) a numpy call costs more
+than its arithmetic. Everything static is computed once, including which inner walls close an axis-aligned
+rectangle (a block): a beam or a sight line meets such a block where it enters it, one slab test instead of four
+segment tests. The arena's own walls cannot cut a line between points inside it, so the sight lines skip them
+whenever every robot is inside. From CULL_MIN_ROBOTS robots on, blocks out of laser range and occluders whose
+bounding box misses a sight line's are skipped: the same readings, found faster.
 """
 from __future__ import annotations
 
@@ -22,11 +20,8 @@ import numpy as np
 from world.protocol.scenario import Scenario
 
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it
-_WINDOW_MARGIN = 1e-6     # beam-index slack so the angular cull never drops a grazing beam
 _INF = math.inf
-_REACH_KEPT = 1 << 20     # cells of a precomputed sight-line reach table (8 MB); beyond it, built per tick
 CULL_MIN_ROBOTS = 48      # from this many robots on, only what is within sensor range is tested (same readings)
-_WIDTH_CLASSES = (4, 8, 16, 32, 64, 128, 256, 512, 1024, 1 << 62)   # beam-window widths tested together
 _CULL_MARGIN = 1e-3       # m of slack on every "provably out of range" test, far above any rounding
 
 
@@ -55,29 +50,6 @@ def relative_bearing(frames: np.ndarray, offset: np.ndarray) -> np.ndarray:
     return wrap_angle(np.arctan2(cos * oy - sin * ox, cos * ox + sin * oy))
 
 
-def _block_hits(low: np.ndarray, high: np.ndarray, centre: np.ndarray, inverse: np.ndarray) -> np.ndarray:
-    """(N, beams) range at which each beam (from `centre`, with 1 / direction `inverse`, (N, 2, beams)) meets the
-    axis-aligned block low..high ((2, 1) corners), inf where it misses: a beam from outside meets it where it
-    enters, from inside where it leaves."""
-    t1, t2 = (low - centre) * inverse, (high - centre) * inverse
-    near, far = np.fmin(t1, t2), np.fmax(t1, t2)
-    near, far = np.maximum(near[:, 0], near[:, 1]), np.minimum(far[:, 0], far[:, 1])
-    t = np.where(near >= 0.0, near, far)
-    return np.where((near <= far) & (far >= 0.0), t, _INF)
-
-
-def _cuts(low: np.ndarray, high: np.ndarray, origin: np.ndarray, step: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """True where a sight line (origin + u step, both in the occluder's frame, x and y on the last axis) crosses
-    the rectangle low..high before the line parameter `reach`; a line that starts inside meets it where it
-    leaves, and a line along a wall's own line gets nan: no crossing."""
-    t1 = (low - origin) / step
-    t2 = (high - origin) / step
-    lo, hi = np.fmin(t1, t2), np.fmax(t1, t2)
-    near = np.maximum(lo[..., 0], lo[..., 1])
-    far = np.minimum(hi[..., 0], hi[..., 1])
-    return (near <= far) & (far >= 0.0) & (np.where(near >= 0.0, near, far) < reach)
-
-
 def axis_rectangles(segments) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, ...]]]:
     """Split wall segments into axis-aligned rectangles that four of them close exactly, as
     (x_min, y_min, x_max, y_max), and the segments left over."""
@@ -103,6 +75,17 @@ def axis_rectangles(segments) -> tuple[list[tuple[float, float, float, float]], 
                 rectangles.append((x0, low, x1, high))
                 break
     return rectangles, [s for k, s in enumerate(segments) if k not in used]
+
+
+def compile_kernels() -> None:
+    """Compile every variant of the sensor kernels into numba's cache (world/__pycache__), so that the first
+    tick of a run does not wait for the compiler; `make install` does this once."""
+    poses = np.array([[2.0, 0.8, 0.1], [3.0, 0.9, 3.0], [-1.0, 0.9, 1.0]])
+    for cull in (False, True):
+        model = SensorModel(Scenario())
+        model.cull_min_robots = 0 if cull else 10 ** 9
+        model.sense(poses, np.random.default_rng(0))
+        model.sense(poses, np.random.default_rng(0), laser=False)
 
 
 class _Geometry:
@@ -137,45 +120,19 @@ class _Geometry:
 
 
 class _Occluders:
-    """Everything that can cut a sight line, as rectangles in their own frames: static ones first, robots last."""
+    """Everything static that can cut a sight line, as rectangles in their own frames (walls have zero width)."""
 
-    def __init__(self, centre: np.ndarray, unaxis: np.ndarray, half: np.ndarray, n: int, columns: int,
-                 body_half: tuple[float, float]):
-        static = self.static = len(centre)
-        self.n, self.columns = n, columns
-        # buffers whose robot part each tick overwrites
-        self.centres = np.concatenate([centre, np.zeros(n, dtype=np.complex128)])
-        self.turns = np.concatenate([unaxis, np.ones(n, dtype=np.complex128)])
-        self.high = np.concatenate([half.reshape(-1, 2), np.tile(body_half, (n, 1))])
-        self.low = -self.high
-        # the static occluders' axis-aligned bounding boxes (x_min, y_min, x_max, y_max), for culling
+    def __init__(self, centre: np.ndarray, unaxis: np.ndarray, half: np.ndarray):
+        half = half.reshape(-1, 2)
+        # per occluder: centre x, y, the turn into its frame (re, im), half extents x, y
+        self.frames = np.ascontiguousarray(np.column_stack([centre.real, centre.imag, unaxis.real, unaxis.imag,
+                                                            half]))
+        # their axis-aligned bounding boxes (x_min, y_min, x_max, y_max), for culling
         axis = unaxis.conjugate()
-        hx, hy = half.reshape(-1, 2)[:, 0], half.reshape(-1, 2)[:, 1]
-        ex = np.abs(hx * axis.real) + np.abs(hy * axis.imag)
-        ey = np.abs(hx * axis.imag) + np.abs(hy * axis.real)
-        self.boxes = np.stack([centre.real - ex, centre.imag - ey, centre.real + ex, centre.imag + ey])
-        # per (robot, other) sight line: the line parameter before which a crossing counts; -inf (never) for
-        # the robot itself and, for a line to another robot, that robot. Kept whole only while it is small:
-        # at 500 robots it would be (N, N + beacons, static + N), over a gigabyte.
-        self.reach = None
-        if n * columns * (static + n) <= _REACH_KEPT:
-            reach = np.ones((n, columns, static + n))
-            robots = np.arange(n)
-            reach[robots, :, static + robots] = -_INF
-            reach[robots[:, None], robots[None, :], static + robots[None, :]] = -_INF
-            self.reach = reach.reshape(n * columns, static + n)
-
-    def reach_of(self, pair: np.ndarray) -> np.ndarray:
-        """(lines, occluders) reach of the sight lines `pair` (flat indices into the geometry), a new array."""
-        if self.reach is not None:
-            return self.reach[pair]
-        reach = np.ones((len(pair), self.static + self.n))
-        rows = np.arange(len(pair))
-        viewer, other = np.divmod(pair, self.columns)
-        reach[rows, self.static + viewer] = -_INF
-        robot = other < self.n
-        reach[rows[robot], self.static + other[robot]] = -_INF
-        return reach
+        ex = np.abs(half[:, 0] * axis.real) + np.abs(half[:, 1] * axis.imag)
+        ey = np.abs(half[:, 0] * axis.imag) + np.abs(half[:, 1] * axis.real)
+        self.boxes = np.ascontiguousarray(np.column_stack([centre.real - ex, centre.imag - ey, centre.real + ex,
+                                                           centre.imag + ey]))
 
 
 class _Layout:
@@ -192,9 +149,7 @@ class _Layout:
         self.both_range = np.concatenate([np.full(n, model._blob_max_range), np.full(k, model._beacon_detect)])
         self.half_fov = np.concatenate([np.full(n, model._blob_fov / 2.0), np.full(k, model._beacon_half_fov)])
         self.tolerance = np.concatenate([np.zeros(n), np.full(k, _WALL_TOLERANCE)])
-        body = model.body_half_extents
-        self.occluders_inside = _Occluders(*model._inner_occluders, n, columns, body)
-        self.occluders_all = _Occluders(*model._all_occluders, n, columns, body)
+        self.ranges = np.empty((n, model._beams))   # the laser's scratch
 
 
 class SensorModel:
@@ -204,6 +159,10 @@ class SensorModel:
     """
 
     def __init__(self, scenario: Scenario):
+        # imported here, not at the top, so that processes that import this module without sensing (an agent's
+        # command line parser) never load numba
+        from world import sensor_kernels
+        self._kernels = sensor_kernels
         self.scenario = scenario
         arena, laser = scenario.arena, scenario.laser
         w, h = arena.width, arena.height
@@ -233,25 +192,20 @@ class SensorModel:
         self._width, self._height = float(arena.width), float(arena.height)
         ux, uy = self.beam_directions[:, 0], self.beam_directions[:, 1]
         self._ux, self._uy = ux.copy(), uy.copy()
-        self._beam_complex = ux + 1j * uy
         step = float((self.beam_angles[-1] - self.beam_angles[0]) / (beams - 1)) if beams > 1 else 1.0
-        self._beams_per_radian = 1.0 / step
-        self._first_beam = float(self.beam_angles[0]) / step
-        self._window_whole = np.where(self.window_shifts == 0.0, beams - 1, -1)
-        self._arange = np.arange(beams + 1)
-        self._body_low = -np.array(self.body_half_extents)
-        self._body_high = np.array(self.body_half_extents)
+        # the robot hits' angular windows: (max_range + radius, radius, beams per radian, first beam's index)
+        self._window = np.array([self._max_range + self.body_radius, self.body_radius, 1.0 / step,
+                                 float(self.beam_angles[0]) / step])
+        self._body_half = np.array(self.body_half_extents)
         # inner walls: closed axis-aligned rectangles (blocks), and loose segments
         rectangles, loose = axis_rectangles(self.inner_wall_segments)
         blocks = np.array(rectangles, dtype=np.float64).reshape(-1, 4)
-        self._blocks = [(b[:2].reshape(2, 1), b[2:].reshape(2, 1)) for b in blocks]   # (low, high) corners
+        self._blocks = blocks                                          # x_min, y_min, x_max, y_max
         loose = np.array(loose, dtype=np.float64).reshape(-1, 4)
-        self._loose = len(loose)
-        self._loose_ax, self._loose_ay = loose[:, 0].copy(), loose[:, 1].copy()
-        self._loose_ex, self._loose_ey = loose[:, 2] - loose[:, 0], loose[:, 3] - loose[:, 1]
+        self._loose = np.ascontiguousarray(np.column_stack([loose[:, :2], loose[:, 2:] - loose[:, :2]]))
         # sight-line occluders: blocks and loose walls (walls as rectangles of zero width), and the arena walls
-        self._inner_occluders = self._occluders(blocks, loose)
-        self._all_occluders = self._occluders(blocks, np.concatenate([loose, self.wall_segments[:4]]))
+        self._inner_occluders = _Occluders(*self._occluders(blocks, loose))
+        self._all_occluders = _Occluders(*self._occluders(blocks, np.concatenate([loose, self.wall_segments[:4]])))
         bf, cam = scenario.beacon_finder, scenario.blob_finder
         self._beacon_position = self.beacon_positions[:, 0] + 1j * self.beacon_positions[:, 1]
         # beacons in the closed arena box: a line from inside to one meets the arena walls only at its end
@@ -349,164 +303,18 @@ class SensorModel:
         return np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
 
     def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
-        ranges = self._wall_ranges(g) if g.n else np.empty((0, self._beams))
-        if g.n >= self.cull_min_robots:
-            self._add_robot_hits_culled(ranges, g)
-        elif g.n > 1:
-            self._add_robot_hits(ranges, g)
+        n = g.n
+        ranges = self._layout(n).ranges
+        cull_reach = (self._max_range + _CULL_MARGIN) ** 2 if n >= self.cull_min_robots else -1.0
+        self._kernels.wall_ranges(g.xy, g.cs, self.beam_directions, self._extent, g.inside, self._blocks,
+                                  self._loose, cull_reach, self._max_range, ranges)
+        if n > 1:
+            self._kernels.robot_hits(g.heading, g.offset, g.distance, g.bearing, g.overlap, self._window,
+                                     self.window_shifts, self.beam_directions, self._body_half, ranges)
         if self._noise_std > 0.0:
             ranges += rng.normal(0.0, self._noise_std, ranges.shape)
             np.maximum(ranges, 0.0, out=ranges)     # np.clip(ranges, 0, max_range), then float32, in two calls
         return np.minimum(ranges, self._max_range, out=np.empty(ranges.shape, dtype=np.float32))
-
-    def _wall_ranges(self, g: _Geometry) -> np.ndarray:
-        """(N, beams) distance to the nearest wall, at most max_range."""
-        n, beams = g.n, self._beams
-        # every beam in the world frame, one complex product; [:, 0] is dx, [:, 1] dy
-        product = g.heading[:, None] * self._beam_complex
-        direction = np.empty((n, 2, beams))                                   # (N, 2, beams)
-        direction[:, 0], direction[:, 1] = product.real, product.imag
-        centre = g.xy[:, :, None]
-        inverse = 1.0 / direction
-        if g.inside:
-            # From inside the arena box a beam leaves through the wall it runs toward: per axis the positive of
-            # the two crossings (a beam parallel to an axis gets +inf there; fmax drops a 0 * inf).
-            exits = np.fmax((self._extent[:, None] - centre) * inverse, -centre * inverse)
-            ranges = np.fmin(exits[:, 0], exits[:, 1])
-        else:
-            ranges = self._box_entry_or_exit(centre, direction)
-        if n >= self.cull_min_robots:
-            self._add_block_ranges_culled(ranges, g, centre, inverse)
-        else:
-            for low, high in self._blocks:
-                np.fmin(ranges, _block_hits(low, high, centre, inverse), out=ranges)
-        if self._loose:
-            # ray o + t d against wall a + u e, w = a - o: t = (w x e) / (d x e), u = (w x d) / (d x e)
-            dx, dy = direction[:, 0:1], direction[:, 1:2]                               # (N, 1, beams)
-            wx, wy = self._loose_ax - centre[:, 0], self._loose_ay - centre[:, 1]        # (N, walls)
-            ex, ey = self._loose_ex[:, None], self._loose_ey[:, None]
-            inverse = 1.0 / (dx * ey - dy * ex)                                        # (N, walls, beams)
-            t = (wx * self._loose_ey - wy * self._loose_ex)[:, :, None] * inverse
-            u = (wx[:, :, None] * dy - wy[:, :, None] * dx) * inverse
-            hit = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)     # parallel: u is inf or nan and fails
-            np.fmin(ranges, np.minimum.reduce(np.where(hit, t, _INF), axis=1), out=ranges)
-        np.minimum(ranges, self._max_range, out=ranges)
-        return ranges
-
-    def _add_block_ranges_culled(self, ranges: np.ndarray, g: _Geometry, centre: np.ndarray,
-                                 inverse: np.ndarray) -> None:
-        """The blocks' slab test of _wall_ranges, each block only for the robots within laser range of it: a
-        beam meets a block no nearer than the block's box is, and anything beyond max_range is cut to it."""
-        reach = (self._max_range + _CULL_MARGIN) ** 2
-        x, y = g.xy[:, 0], g.xy[:, 1]
-        for low, high in self._blocks:
-            dx = np.maximum(np.maximum(low[0, 0] - x, x - high[0, 0]), 0.0)
-            dy = np.maximum(np.maximum(low[1, 0] - y, y - high[1, 0]), 0.0)
-            rows = (dx * dx + dy * dy <= reach).nonzero()[0]
-            if not len(rows):
-                continue
-            ranges[rows] = np.fmin(ranges[rows], _block_hits(low, high, centre[rows], inverse[rows]))
-
-    def _box_entry_or_exit(self, centre: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        """The general slab test against the arena box, for centres on or outside its edge."""
-        step = np.where(np.abs(direction) < 1e-12, 1e-12, direction)
-        t1, t2 = -centre / step, (self._extent[:, None] - centre) / step
-        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
-        near, far = np.maximum(lo[:, 0], lo[:, 1]), np.minimum(hi[:, 0], hi[:, 1])
-        return np.where((near <= far) & (far >= 0.0), np.where(near >= 0.0, near, far), _INF)
-
-    def _add_robot_hits(self, ranges: np.ndarray, g: _Geometry) -> None:
-        """Lower ranges (in place) where beams hit other robots.
-
-        A robot only subtends a few degrees, so only the beams inside its circumcircle's angular window are
-        tested against it: every (viewer, target) window is padded to the widest one (repeating its last beam)
-        so that the slab tests of all of them run as one (pairs, width) array.
-        """
-        n, shifts = g.n, len(self.window_shifts)
-        distance = g.distance[:, :n]
-        near = distance < self._max_range + self.body_radius
-        lo, hi = self._beam_windows(distance, g.bearing[:, :n], g.overlap)
-        if shifts > 1:
-            near = near[..., None]
-        flat = ((hi >= lo) & near).ravel().nonzero()[0]
-        if not len(flat):
-            return
-        pair = flat // shifts if shifts > 1 else flat
-        # each beam and the viewer's centre in the target's frame: a complex product each, [viewer, target]
-        turn = (g.heading[:, None] * g.unheading).ravel()[pair]
-        origin = (g.offset[:, :n] * g.unheading).ravel()[pair]          # minus the viewer in the target's frame
-        self._beam_hits(ranges, g, pair, lo.ravel()[flat].astype(np.int64), hi.ravel()[flat].astype(np.int64),
-                        turn, origin)
-
-    def _beam_windows(self, distance: np.ndarray, bearing: np.ndarray, inside: bool) -> tuple[np.ndarray, ...]:
-        """First and last beam (as floats; lo > hi: none) of the angular window of each target's circumcircle at
-        `distance` and `bearing` from its viewer; with a field over 180 deg, one window per shift on a last axis."""
-        beams, shifts, radius = self._beams, len(self.window_shifts), self.body_radius
-        # (without overlap every other centre is outside the circumcircle, so radius / distance < 1)
-        half = np.arcsin(np.minimum(radius / distance, 1.0) if inside else radius / distance)
-        half = half * self._beams_per_radian + _WINDOW_MARGIN
-        centre = bearing * self._beams_per_radian - self._first_beam
-        if shifts > 1:
-            centre = centre[..., None] + self.window_shifts * self._beams_per_radian
-            half = half[..., None]
-        lo = np.maximum(np.ceil(centre - half), 0.0)
-        hi = np.minimum(np.floor(centre + half), beams - 1)
-        if inside:
-            # when inside, one window (the unshifted one) covers every beam and the others none
-            within = distance <= radius if shifts == 1 else (distance <= radius)[..., None]
-            lo = np.where(within, 0.0, lo)
-            hi = np.where(within, self._window_whole if shifts > 1 else beams - 1, hi)
-        return lo, hi
-
-    def _add_robot_hits_culled(self, ranges: np.ndarray, g: _Geometry) -> None:
-        """_add_robot_hits for many robots: the window arithmetic only for the pairs within laser range, and the
-        slab tests in groups of similar window width instead of all padded to the widest."""
-        n, beams, shifts = g.n, self._beams, len(self.window_shifts)
-        near = (g.distance[:, :n] < self._max_range + self.body_radius).ravel().nonzero()[0]  # viewer * n + target
-        if not len(near):
-            return
-        lo, hi = self._beam_windows(g.distance[:, :n].ravel()[near], g.bearing[:, :n].ravel()[near], g.overlap)
-        flat = (hi >= lo).ravel().nonzero()[0]
-        if not len(flat):
-            return
-        pair = near[flat // shifts] if shifts > 1 else near[flat]
-        lo = lo.ravel()[flat].astype(np.int64)
-        hi = hi.ravel()[flat].astype(np.int64)
-        viewer, target = np.divmod(pair, n)
-        unheading = g.unheading[target]
-        turn = g.heading[viewer] * unheading
-        origin = g.offset[viewer, target] * unheading
-        width = hi - lo + 1
-        below = 0
-        for bound in _WIDTH_CLASSES:
-            group = ((width > below) & (width <= bound)).nonzero()[0]
-            below = bound
-            if len(group):
-                self._beam_hits(ranges, g, pair[group], lo[group], hi[group], turn[group], origin[group])
-            if below >= beams:
-                break
-
-    def _beam_hits(self, ranges: np.ndarray, g: _Geometry, pair: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                   turn: np.ndarray, origin: np.ndarray) -> None:
-        """Lower ranges where the beams lo..hi of each (viewer, target) `pair` (viewer * N + target) hit the
-        target, all padded to the widest window (repeating its last beam); turn and origin are the viewer's
-        heading and minus its centre in the target's frame."""
-        n, beams, inside = g.n, self._beams, g.overlap
-        width = int(np.maximum.reduce(hi - lo)) + 1
-        beam = np.minimum(lo[:, None] + self._arange[:width], hi[:, None])   # (pairs, width)
-        count = len(pair)
-        direction = (turn[:, None] * self._beam_complex[beam]).view(np.float64).reshape(count, width, 2)
-        origin = origin.view(np.float64).reshape(count, 1, 2)
-        t1 = (self._body_low + origin) / direction
-        t2 = (self._body_high + origin) / direction
-        lo_t, hi_t = np.fmin(t1, t2), np.fmax(t1, t2)
-        near_t = np.maximum(lo_t[..., 0], lo_t[..., 1])
-        far_t = np.minimum(hi_t[..., 0], hi_t[..., 1])
-        if inside:   # a beam from inside a rectangle meets it where it leaves
-            near_t = np.where(near_t >= 0.0, near_t, far_t)
-        t = np.where((near_t <= far_t) & (far_t >= 0.0), near_t, _INF)
-        viewer = pair // n
-        np.minimum.at(ranges.reshape(-1), (viewer[:, None] * beams + beam).ravel(), t.ravel())
 
     # -- beacon finder and colour blobs -------------------------------------------------------------
 
@@ -544,79 +352,14 @@ class SensorModel:
     def _sight_blocked(self, g: _Geometry, pair: np.ndarray, length: np.ndarray, with_beacons: bool) -> np.ndarray:
         """(M,) True where the sight line of each `pair` (a flat index into the geometry: from a robot to
         another robot, or to a beacon) is cut by a block or a wall (for a beacon: more than the tolerance before
-        it), or by the rectangle of a robot other than the two it joins.
-
-        One slab test of every line against every occluder, in the occluder's own frame, in the line's
-        parameter: 0 at the start, 1 at the end.
-        """
+        it), or by the rectangle of a robot other than the two it joins."""
         layout = self._layout(g.n)
         inside = g.inside and (self._beacons_in_box or not with_beacons)
-        occluders = layout.occluders_inside if inside else layout.occluders_all
-        if g.n >= self.cull_min_robots:
-            return self._sight_blocked_culled(g, occluders, pair, length, with_beacons)
-        turns = occluders.turns
-        turns[occluders.static:] = g.unheading
-        centres = occluders.centres
-        centres[occluders.static:] = g.position
-        origin = (g.position[pair // layout.columns][:, None] - centres) * turns      # (lines, occluders) complex
-        step = g.offset.ravel()[pair][:, None] * turns
-        m, count = origin.shape
-        origin = origin.view(np.float64).reshape(m, count, 2)
-        step = step.view(np.float64).reshape(m, count, 2)
-        # where each line's crossing must come to count: 1 (its end), before a beacon by the tolerance,
-        # and -inf for the two robots it joins
-        reach = occluders.reach_of(pair)
-        if with_beacons:
-            reach[:, :occluders.static] = ((length - layout.tolerance[pair % layout.columns]) / length)[:, None]
-        return np.logical_or.reduce(_cuts(occluders.low, occluders.high, origin, step, reach), axis=1)
-
-    def _sight_blocked_culled(self, g: _Geometry, occluders: _Occluders, pair: np.ndarray, length: np.ndarray,
-                              with_beacons: bool) -> np.ndarray:
-        """_sight_blocked for many robots: the same slab test, element for element, but only of the (line,
-        occluder) pairs whose bounding boxes meet. A line can cross a rectangle before its end only where its
-        box meets the rectangle's, so every pair left out is one the full test finds uncut."""
-        layout = self._layout(g.n)
-        n, columns, static = g.n, layout.columns, occluders.static
-        m = len(pair)
-        viewer, other = np.divmod(pair, columns)
-        start = g.position[viewer]
-        step_world = g.offset.ravel()[pair]
-        end = start + step_world
-        margin = _CULL_MARGIN
-        x0, x1 = np.minimum(start.real, end.real) - margin, np.maximum(start.real, end.real) + margin
-        y0, y1 = np.minimum(start.imag, end.imag) - margin, np.maximum(start.imag, end.imag) + margin
-        # static occluders: every line against every box
-        bx0, by0, bx1, by1 = occluders.boxes
-        line_s, occ_s = ((x0[:, None] <= bx1) & (x1[:, None] >= bx0) & (y0[:, None] <= by1)
-                         & (y1[:, None] >= by0)).nonzero()
-        # robots: only those near the viewer can meet a line from it (within the longest line plus a body)
-        longest = float(np.maximum.reduce(length)) + self.body_radius + margin
-        near_rows, near_cols = (g.distance[:, :n] <= longest).nonzero()   # the diagonal is inf: never itself
-        counts = np.bincount(near_rows, minlength=n)
-        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        per_line = counts[viewer]
-        line_r = np.repeat(np.arange(m), per_line)
-        line_start = np.cumsum(per_line) - per_line
-        occ_r = near_cols[np.repeat(first[viewer], per_line) + np.arange(len(line_r)) - np.repeat(line_start, per_line)]
-        px, py, r = g.xy[occ_r, 0], g.xy[occ_r, 1], self.body_radius
-        keep = ((x0[line_r] <= px + r) & (x1[line_r] >= px - r) & (y0[line_r] <= py + r) & (y1[line_r] >= py - r)
-                & (occ_r != other[line_r]))     # the robot a line goes to never cuts it
-        line_r, occ_r = line_r[keep], occ_r[keep] + static
-        lines = np.concatenate([line_s, line_r])
-        occ = np.concatenate([occ_s, occ_r])
-        blocked = np.zeros(m, dtype=bool)
-        if not len(lines):
-            return blocked
-        turns = occluders.turns
-        turns[static:] = g.unheading
-        centres = occluders.centres
-        centres[static:] = g.position
-        turn = turns[occ]
-        origin = ((start[lines] - centres[occ]) * turn).view(np.float64).reshape(-1, 2)
-        step = (step_world[lines] * turn).view(np.float64).reshape(-1, 2)
-        reach = np.ones(len(lines))
-        if with_beacons:
-            static_reach = (length - layout.tolerance[other]) / length
-            reach[:len(line_s)] = static_reach[line_s]
-        blocked[lines[_cuts(occluders.low[occ], occluders.high[occ], origin, step, reach)]] = True
+        occluders = self._inner_occluders if inside else self._all_occluders
+        # where along each line (0 at its start, 1 at its end) a static occluder's crossing must come to count
+        reach = (length - layout.tolerance[pair % layout.columns]) / length if with_beacons else np.ones(len(pair))
+        blocked = np.empty(len(pair), dtype=np.bool_)
+        cull = (_CULL_MARGIN, self.body_radius) if g.n >= self.cull_min_robots else None
+        self._kernels.sight_blocked(pair, layout.columns, g.position, g.unheading, g.offset, reach,
+                                    occluders.frames, occluders.boxes, self._body_half, cull, blocked)
         return blocked
