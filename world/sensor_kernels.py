@@ -190,49 +190,42 @@ def _lower_by_hit(ranges, v, b, tr, ti, ox, oy, beams, body_half, overlap):
         ranges[v, b] = near
 
 
-@njit(**_KERNEL)
-def sight_blocked(lines, columns, position, unheading, offset, static_reach, occluders, boxes, body_half, cull,
-                  blocked):
-    """Set blocked[m] where sight line `lines[m]` (viewer * columns + other: robots first, then beacons) is cut
-    before its end by a static occluder or by a robot other than the two it joins.
+@njit(inline="always")
+def _line_cut(viewer, other, static_reach, position, unheading, offset, occluders, boxes, body_half, cull):
+    """Whether the sight line from robot `viewer` to column `other` (robots first, then beacons) is cut before
+    its end by a static occluder (before the line parameter static_reach: 1 at its end) or by a robot other than
+    the two it joins.
 
     position, unheading: (N,) complex centres and conjugate headings; offset: (N, columns) complex, other minus
-    viewer; static_reach: (M,) the line parameter (1 at its end) before which a static occluder must cut it;
-    occluders: (S, 6) centre x, y, turn into the occluder's frame re, im, and half extents; boxes: (S, 4) their
-    axis-aligned boxes; cull: (margin, radius of a body) to test only occluders whose boxes meet the line's, or
-    None for all.
+    viewer; occluders: (S, 6) centre x, y, the turn into the occluder's frame re, im, and half extents; boxes:
+    (S, 4) their axis-aligned boxes; cull: (margin, radius of a body) to test only occluders whose boxes meet
+    the line's, or None for all.
     """
-    n = len(position)
-    for m in range(len(lines)):
-        viewer, other = lines[m] // columns, lines[m] % columns
-        px, py = position[viewer].real, position[viewer].imag
-        sx, sy = offset[viewer, other].real, offset[viewer, other].imag
-        x0, x1 = min(px, px + sx), max(px, px + sx)
-        y0, y1 = min(py, py + sy), max(py, py + sy)
+    px, py = position[viewer].real, position[viewer].imag
+    sx, sy = offset[viewer, other].real, offset[viewer, other].imag
+    x0, x1 = min(px, px + sx), max(px, px + sx)
+    y0, y1 = min(py, py + sy), max(py, py + sy)
+    if cull is not None:
+        x0, x1, y0, y1 = x0 - cull[0], x1 + cull[0], y0 - cull[0], y1 + cull[0]
+    for k in range(len(occluders)):
+        if cull is not None and not (x0 <= boxes[k, 2] and x1 >= boxes[k, 0] and y0 <= boxes[k, 3]
+                                     and y1 >= boxes[k, 1]):
+            continue
+        if _cuts(px - occluders[k, 0], py - occluders[k, 1], sx, sy, occluders[k, 2], occluders[k, 3],
+                 occluders[k, 4], occluders[k, 5], static_reach):
+            return True
+    for j in range(len(position)):
+        if j == viewer or j == other:   # the two robots a line joins never cut it
+            continue
+        qx, qy = position[j].real, position[j].imag
         if cull is not None:
-            x0, x1, y0, y1 = x0 - cull[0], x1 + cull[0], y0 - cull[0], y1 + cull[0]
-        cut = False
-        for k in range(len(occluders)):
-            if cull is not None and not (x0 <= boxes[k, 2] and x1 >= boxes[k, 0] and y0 <= boxes[k, 3]
-                                         and y1 >= boxes[k, 1]):
+            r = cull[1]
+            if not (x0 <= qx + r and x1 >= qx - r and y0 <= qy + r and y1 >= qy - r):
                 continue
-            if _cuts(px - occluders[k, 0], py - occluders[k, 1], sx, sy, occluders[k, 2], occluders[k, 3],
-                     occluders[k, 4], occluders[k, 5], static_reach[m]):
-                cut = True
-                break
-        for j in range(n):
-            if cut:
-                break
-            if j == viewer or j == other:   # the two robots a line joins never cut it
-                continue
-            qx, qy = position[j].real, position[j].imag
-            if cull is not None:
-                r = cull[1]
-                if not (x0 <= qx + r and x1 >= qx - r and y0 <= qy + r and y1 >= qy - r):
-                    continue
-            turn = unheading[j]
-            cut = _cuts(px - qx, py - qy, sx, sy, turn.real, turn.imag, body_half[0], body_half[1], 1.0)
-        blocked[m] = cut
+        turn = unheading[j]
+        if _cuts(px - qx, py - qy, sx, sy, turn.real, turn.imag, body_half[0], body_half[1], 1.0):
+            return True
+    return False
 
 
 @njit(inline="always")
@@ -244,3 +237,58 @@ def _cuts(wx, wy, sx, sy, tr, ti, hx, hy, reach):
     dx, dy = _times(sx, sy, tr, ti)
     near, far = _entry((-hx - ox) / dx, (hx - ox) / dx, (-hy - oy) / dy, (hy - oy) / dy)
     return near <= far and far >= 0.0 and (near if near >= 0.0 else far) < reach
+
+
+@njit(**_KERNEL)
+def pair_geometry(poses, beacons, extent, cs, unheading, offset, local, distance):
+    """Each robot's view of every robot and beacon: fills cs (N, 2) cos and sin of the headings, unheading (N,),
+    offset (N, columns) other minus robot (robots first, then the beacons, (K, 2)), local (2, N, columns) the
+    same offsets in the robot's frame, and distance (N, columns), inf from a robot to itself.
+
+    Returns (the smallest distance between two robots, whether every centre is strictly inside the arena box).
+    """
+    n, columns = distance.shape
+    width, height = extent[0], extent[1]
+    for i in range(n):
+        cs[i, 0], cs[i, 1] = math.cos(poses[i, 2]), math.sin(poses[i, 2])
+        unheading[i] = complex(cs[i, 0], -cs[i, 1])
+    nearest, inside = _INF, True
+    for i in range(n):
+        px, py = poses[i, 0], poses[i, 1]
+        inside = inside and 0.0 < px < width and 0.0 < py < height
+        for j in range(columns):
+            if j < n:
+                dx, dy = poses[j, 0] - px, poses[j, 1] - py
+            else:
+                dx, dy = beacons[j - n, 0] - px, beacons[j - n, 1] - py
+            offset[i, j] = complex(dx, dy)
+            local[0, i, j], local[1, i, j] = _times(dx, dy, cs[i, 0], -cs[i, 1])
+            d = _INF if j == i else math.hypot(dx, dy)
+            distance[i, j] = d
+            if j < n and d < nearest:
+                nearest = d
+    return nearest, inside
+
+
+@njit(**_KERNEL)
+def visible_lines(distance, bearing, reach, half_fov, tolerance, with_beacons, position, unheading, offset,
+                  occluders, boxes, body_half, cull, seen_index, seen_range, seen_bearing):
+    """Every (robot, other) pair in a finder's range and field of view whose sight line nothing cuts: writes
+    their flat indices (robot * columns + other), distances and bearings, in index order, and returns how many.
+
+    reach, half_fov, tolerance: per column (robots, then beacons), the finder's range (negative: not looked
+    for), half field of view, and how far before a beacon a static occluder may cut the line to it; the rest
+    as _line_cut.
+    """
+    n, columns = distance.shape
+    count = 0
+    for i in range(n):
+        for j in range(columns):
+            d = distance[i, j]
+            if not (d < reach[j] and abs(bearing[i, j]) <= half_fov[j]):
+                continue
+            static_reach = (d - tolerance[j]) / d if with_beacons else 1.0
+            if not _line_cut(i, j, static_reach, position, unheading, offset, occluders, boxes, body_half, cull):
+                seen_index[count], seen_range[count], seen_bearing[count] = i * columns + j, d, bearing[i, j]
+                count += 1
+    return count

@@ -25,12 +25,6 @@ CULL_MIN_ROBOTS = 48      # from this many robots on, only what is within sensor
 _CULL_MARGIN = 1e-3       # m of slack on every "provably out of range" test, far above any rounding
 
 
-def _quiet():
-    """Floating-point state for the sensor arithmetic: x / 0 and 0 / 0 are expected (rays parallel to an axis
-    give inf, or nan that the comparisons reject) and must not warn."""
-    return np.errstate(divide="ignore", invalid="ignore")
-
-
 @dataclass
 class SensorFrame:
     laser_ranges: np.ndarray                          # (N, beams) float32, metres
@@ -96,27 +90,22 @@ class _Geometry:
 
     def __init__(self, model: "SensorModel", poses: np.ndarray):
         n = self.n = len(poses)
-        self.xy = np.ascontiguousarray(poses[:, :2])            # (N, 2) centres
-        cs = self.cs = np.empty((n, 2))                          # (N, 2) cos, sin of the headings
-        np.cos(poses[:, 2], out=cs[:, 0])
-        np.sin(poses[:, 2], out=cs[:, 1])
-        self.position = self.xy.view(np.complex128).reshape(n)  # the same numbers as complex x + iy
-        self.heading = cs.view(np.complex128).reshape(n)
-        self.unheading = self.heading.conjugate()                # turns world offsets into a robot's frame
         layout = model._layout(n)
+        self.xy = np.ascontiguousarray(poses[:, :2])            # (N, 2) centres
+        self.cs = np.empty((n, 2))                               # (N, 2) cos, sin of the headings
+        self.unheading = np.empty(n, dtype=np.complex128)       # turns world offsets into a robot's frame
         # [robot, other]: other robots first, then the beacons; offset is other minus robot in the world frame
-        offset = self.offset = np.concatenate([self.position, model._beacon_position]) - self.position[:, None]
-        local = offset * self.unheading[:, None]                  # the same offsets in the robot's own frame
+        self.offset = np.empty((n, layout.columns), dtype=np.complex128)
         polar = self.polar = np.empty((2, n, layout.columns))   # distance and bearing, gathered together
         self.distance, self.bearing = polar[0], polar[1]
-        np.hypot(offset.real, offset.imag, out=self.distance)
-        self.distance += layout.self_inf                             # a robot never sees itself
-        np.arctan2(local.imag, local.real, out=self.bearing)      # in [-pi, pi]; -pi is reported as pi
+        local = layout.local                                    # the offsets in the robot's own frame, x and y
+        nearest, self.inside = model._kernels.pair_geometry(poses, model.beacon_positions, model._extent, self.cs,
+                                                            self.unheading, self.offset, local, self.distance)
+        np.arctan2(local[1], local[0], out=self.bearing)        # in [-pi, pi]; -pi is reported as pi
+        self.position = self.xy.view(np.complex128).reshape(n)  # the same numbers as complex x + iy
+        self.heading = self.cs.view(np.complex128).reshape(n)
         # a centre inside another robot's circumcircle happens only when bodies overlap (never in the physics)
-        self.overlap = n > 1 and float(np.minimum.reduce(self.distance[:, :n], axis=None)) <= model.body_radius
-        # every centre strictly inside the arena box (the physics keeps them there)
-        width, height = model._width, model._height
-        self.inside = all(0.0 < x < width and 0.0 < y < height for x, y in self.xy.tolist())
+        self.overlap = n > 1 and nearest <= model.body_radius
 
 
 class _Occluders:
@@ -142,14 +131,16 @@ class _Layout:
         k = len(model._beacon_position)
         columns = n + k
         self.columns = columns
-        self.self_inf = np.zeros((n, columns))
-        self.self_inf[:, :n][np.eye(n, dtype=bool)] = _INF
         # what each column of the geometry needs to be seen: robots by the camera, beacons by the beacon finder
         self.blob_range = np.concatenate([np.full(n, model._blob_max_range), np.full(k, -1.0)])
         self.both_range = np.concatenate([np.full(n, model._blob_max_range), np.full(k, model._beacon_detect)])
         self.half_fov = np.concatenate([np.full(n, model._blob_fov / 2.0), np.full(k, model._beacon_half_fov)])
         self.tolerance = np.concatenate([np.zeros(n), np.full(k, _WALL_TOLERANCE)])
-        self.ranges = np.empty((n, model._beams))   # the laser's scratch
+        # scratch: the laser's ranges, the pose geometry's local offsets, what the finders see
+        self.ranges, self.noise = np.empty((n, model._beams)), np.empty((n, model._beams))
+        self.local = np.empty((2, n, columns))
+        self.seen_index = np.empty(n * columns, dtype=np.int64)
+        self.seen_range, self.seen_bearing = np.empty(n * columns), np.empty(n * columns)
 
 
 class SensorModel:
@@ -270,11 +261,10 @@ class SensorModel:
         With laser=False only the colour blobs are computed (laser and beacons are None): the laser and the
         beacon finder it drives run slower than the camera.
         """
-        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-        with _quiet():   # rays parallel to an axis divide by zero: inf, or nan that the tests drop
-            geometry = _Geometry(self, poses)
-            ranges = self._laser(geometry, rng) if laser else None
-            beacons, blobs = self._sightings(geometry, laser)
+        poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)
+        geometry = _Geometry(self, poses)
+        ranges = self._laser(geometry, rng) if laser else None
+        beacons, blobs = self._sightings(geometry, laser)
         return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)
 
     @staticmethod
@@ -283,16 +273,13 @@ class SensorModel:
 
     def laser_ranges(self, frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """The laser alone, from (N, 4) robot_frames."""
-        with _quiet():
-            return self._laser(_Geometry(self, self._poses_of(frames)), rng)
+        return self._laser(_Geometry(self, self._poses_of(frames)), rng)
 
     def beacon_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        with _quiet():
-            return self._sightings(_Geometry(self, self._poses_of(frames)), True)[0]
+        return self._sightings(_Geometry(self, self._poses_of(frames)), True)[0]
 
     def blob_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        with _quiet():
-            return self._sightings(_Geometry(self, self._poses_of(frames)), False)[1]
+        return self._sightings(_Geometry(self, self._poses_of(frames)), False)[1]
 
     # -- laser ------------------------------------------------------------------------------------
 
@@ -304,15 +291,18 @@ class SensorModel:
 
     def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
         n = g.n
-        ranges = self._layout(n).ranges
+        layout = self._layout(n)
+        ranges = layout.ranges
         cull_reach = (self._max_range + _CULL_MARGIN) ** 2 if n >= self.cull_min_robots else -1.0
         self._kernels.wall_ranges(g.xy, g.cs, self.beam_directions, self._extent, g.inside, self._blocks,
                                   self._loose, cull_reach, self._max_range, ranges)
         if n > 1:
             self._kernels.robot_hits(g.heading, g.offset, g.distance, g.bearing, g.overlap, self._window,
                                      self.window_shifts, self.beam_directions, self._body_half, ranges)
-        if self._noise_std > 0.0:
-            ranges += rng.normal(0.0, self._noise_std, ranges.shape)
+        if self._noise_std > 0.0:   # what rng.normal(0.0, std, shape) draws, bit for bit, without allocating
+            noise = rng.standard_normal(out=layout.noise)
+            noise *= self._noise_std
+            ranges += noise
             np.maximum(ranges, 0.0, out=ranges)     # np.clip(ranges, 0, max_range), then float32, in two calls
         return np.minimum(ranges, self._max_range, out=np.empty(ranges.shape, dtype=np.float32))
 
@@ -326,19 +316,20 @@ class SensorModel:
         if n == 0:
             return beacons, blobs
         layout = self._layout(n)
-        reach = layout.both_range if with_beacons else layout.blob_range
-        flat = ((g.distance < reach) & (np.abs(g.bearing) <= layout.half_fov)).ravel().nonzero()[0]
-        if not len(flat):
+        # the arena's own walls cannot cut a line between points inside it
+        inside = g.inside and (self._beacons_in_box or not with_beacons)
+        occluders = self._inner_occluders if inside else self._all_occluders
+        cull = (_CULL_MARGIN, self.body_radius) if n >= self.cull_min_robots else None
+        count = self._kernels.visible_lines(
+            g.distance, g.bearing, layout.both_range if with_beacons else layout.blob_range, layout.half_fov,
+            layout.tolerance, with_beacons, g.position, g.unheading, g.offset, occluders.frames, occluders.boxes,
+            self._body_half, cull, layout.seen_index, layout.seen_range, layout.seen_bearing)
+        if not count:
             return beacons, blobs
-        polar = g.polar.reshape(2, -1)[:, flat]
-        distance = polar[0]                                   # also the length of each sight line
-        blocked = self._sight_blocked(g, flat, distance, with_beacons)
         columns, ids, id_range = layout.columns, self.beacon_ids, self._beacon_id_range
         atan2, half_width, scale, pi = math.atan2, self._blob_half_width, self._image_width / self._blob_fov, math.pi
-        distances, bearings = polar.tolist()
-        for index, r, b, cut in zip(flat.tolist(), distances, bearings, blocked.tolist()):
-            if cut:
-                continue
+        for index, r, b in zip(layout.seen_index[:count].tolist(), layout.seen_range[:count].tolist(),
+                               layout.seen_bearing[:count].tolist()):
             if b == -pi:
                 b = pi
             i, other = divmod(index, columns)
@@ -348,18 +339,3 @@ class SensorModel:
             else:             # a beacon: (id or -1, range, bearing)
                 beacons[i].append((float(ids[other]) if r <= id_range else -1.0, r, b))
         return beacons, blobs
-
-    def _sight_blocked(self, g: _Geometry, pair: np.ndarray, length: np.ndarray, with_beacons: bool) -> np.ndarray:
-        """(M,) True where the sight line of each `pair` (a flat index into the geometry: from a robot to
-        another robot, or to a beacon) is cut by a block or a wall (for a beacon: more than the tolerance before
-        it), or by the rectangle of a robot other than the two it joins."""
-        layout = self._layout(g.n)
-        inside = g.inside and (self._beacons_in_box or not with_beacons)
-        occluders = self._inner_occluders if inside else self._all_occluders
-        # where along each line (0 at its start, 1 at its end) a static occluder's crossing must come to count
-        reach = (length - layout.tolerance[pair % layout.columns]) / length if with_beacons else np.ones(len(pair))
-        blocked = np.empty(len(pair), dtype=np.bool_)
-        cull = (_CULL_MARGIN, self.body_radius) if g.n >= self.cull_min_robots else None
-        self._kernels.sight_blocked(pair, layout.columns, g.position, g.unheading, g.offset, reach,
-                                    occluders.frames, occluders.boxes, self._body_half, cull, blocked)
-        return blocked
