@@ -25,3 +25,15 @@ def test_the_agent_process_never_imports_the_simulation():
 
 def test_the_check_can_see_the_simulation_when_it_is_imported():
     assert "pymunk" in imported_modules("world.sim")
+
+
+def test_the_agent_command_line_does_not_load_the_sensor_compiler():
+    """`vchain agent` builds the whole command-line parser, which imports the simulation's modules; numba (about
+    100 MB resident) must still stay out of an agent process: only a SensorModel loads it."""
+    parsed = imported_modules("tools.cli") | imported_modules("tools.cli; tools.cli.build_parser()")
+    assert "world.sensors" in parsed and "numba" not in parsed and "world.sensor_kernels" not in parsed
+
+
+def test_a_sensor_model_loads_the_compiled_kernels():
+    code = "world.sensors; from world.protocol.scenario import Scenario; world.sensors.SensorModel(Scenario())"
+    assert {"numba", "world.sensor_kernels"} <= imported_modules(code)
