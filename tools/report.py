@@ -426,7 +426,7 @@ def _claim_lines(c: dict) -> list[str]:
 def _state_table_md(exp: str, agg: dict) -> list[str]:
     table = agg["states"]
     paper = stats.PAPER_TABLES.get(exp, {})
-    lines = [f"| state | paper A μ ± σ | ours A μ ± σ | paper R μ ± σ | ours R μ ± σ | T (Eq. 5) |",
+    lines = ["| state | paper A μ ± σ | ours A μ ± σ | paper R μ ± σ | ours R μ ± σ | T (Eq. 5) |",
              "|---|---|---|---|---|---|"]
     for h, s in enumerate(table["states"]):
         def cell(src, label):
@@ -546,7 +546,7 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
             L += ["Removed robot per trial (seeded): " + ", ".join(
                 f"{k}: {v['robot']}" + ("" if v["why"].startswith("dedicated") else " (fallback)")
                 for k, v in sorted(rem.items(), key=lambda kv: int(kv[0]))) + ".", ""]
-        L += [f"### Time distribution in the stable period", ""] + _state_table_md(exp, agg)
+        L += ["### Time distribution in the stable period", ""] + _state_table_md(exp, agg)
         L += ["", f"![time distribution](figures/{exp}-states.png)", ""]
         L += ["### Performance", "",
               "| group | stable period | convergence period | first window | % of best static |",

@@ -168,7 +168,6 @@ def write_secure_run(run_dir: Path, keys: wire.Keys, robot_ids: list[str], crede
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m tools.security DIR --ids r0,r1,...`: a secure deployment's configs, as `run --secure` makes them."""
-    import argparse
     import sys
 
     from tools.cli import Parser, namespace

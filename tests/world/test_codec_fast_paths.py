@@ -144,6 +144,7 @@ def test_decoded_messages_are_ordinary_dataclass_instances():
     assert outcome(wire.decode, wire.encode(OBSERVATION)) == outcome(general_decode, wire.encode(OBSERVATION))
     assert cmd == COMMAND
     assert list(vars(cmd)) == list(Command.CHECKS)
+    assert list(vars(obs)) == list(Observation.CHECKS)
     with pytest.raises(Exception):
         cmd.linear = 0.0   # still frozen
 
