@@ -20,7 +20,6 @@ import numpy as np
 from world.protocol.scenario import Scenario
 
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it
-_INF = math.inf
 CULL_MIN_ROBOTS = 48      # from this many robots on, only what is within sensor range is tested (same readings)
 _CULL_MARGIN = 1e-3       # m of slack on every "provably out of range" test, far above any rounding
 
@@ -30,18 +29,6 @@ class SensorFrame:
     laser_ranges: np.ndarray                          # (N, beams) float32, metres
     beacons: list[list[tuple[float, float, float]]]   # per robot: (id or -1.0, range m, bearing rad)
     blobs: list[list[tuple[float, float, float]]]     # per robot: (bearing rad, range m, size px)
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
-
-
-def relative_bearing(frames: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """Bearing of each offset vector seen from its frame's heading, in (-pi, pi]."""
-    cos, sin = frames[..., 2], frames[..., 3]
-    ox, oy = offset[..., 0], offset[..., 1]
-    return wrap_angle(np.arctan2(cos * oy - sin * ox, cos * ox + sin * oy))
 
 
 def axis_rectangles(segments) -> tuple[list[tuple[float, float, float, float]], list[tuple[float, ...]]]:
@@ -85,24 +72,22 @@ def compile_kernels() -> None:
 class _Geometry:
     """One tick's poses as the sensors use them, and what robots and beacons look like from each robot."""
 
-    __slots__ = ("n", "xy", "cs", "position", "heading", "unheading", "offset", "polar", "distance", "bearing",
-                 "overlap", "inside")
+    __slots__ = ("n", "xy", "cs", "position", "heading", "unheading", "offset", "distance", "bearing", "overlap",
+                 "inside")
 
     def __init__(self, model: "SensorModel", poses: np.ndarray):
         n = self.n = len(poses)
         layout = model._layout(n)
-        self.xy = np.ascontiguousarray(poses[:, :2])            # (N, 2) centres
-        self.cs = np.empty((n, 2))                               # (N, 2) cos, sin of the headings
-        self.unheading = np.empty(n, dtype=np.complex128)       # turns world offsets into a robot's frame
-        # [robot, other]: other robots first, then the beacons; offset is other minus robot in the world frame
-        self.offset = np.empty((n, layout.columns), dtype=np.complex128)
-        polar = self.polar = np.empty((2, n, layout.columns))   # distance and bearing, gathered together
-        self.distance, self.bearing = polar[0], polar[1]
-        local = layout.local                                    # the offsets in the robot's own frame, x and y
+        # the model's scratch for this robot count: nothing of a tick's geometry outlives its sense()
+        xy, self.cs, self.unheading = layout.xy, layout.cs, layout.unheading
+        self.offset, self.distance, self.bearing = layout.offset, layout.distance, layout.bearing
+        xy[:] = poses[:, :2]
+        self.xy = xy
         nearest, self.inside = model._kernels.pair_geometry(poses, model.beacon_positions, model._extent, self.cs,
-                                                            self.unheading, self.offset, local, self.distance)
-        np.arctan2(local[1], local[0], out=self.bearing)        # in [-pi, pi]; -pi is reported as pi
-        self.position = self.xy.view(np.complex128).reshape(n)  # the same numbers as complex x + iy
+                                                            self.unheading, self.offset, layout.local,
+                                                            self.distance)
+        np.arctan2(layout.local[1], layout.local[0], out=self.bearing)   # in [-pi, pi]; -pi is reported as pi
+        self.position = xy.view(np.complex128).reshape(n)       # the same numbers as complex x + iy
         self.heading = self.cs.view(np.complex128).reshape(n)
         # a centre inside another robot's circumcircle happens only when bodies overlap (never in the physics)
         self.overlap = n > 1 and nearest <= model.body_radius
@@ -128,7 +113,7 @@ class _Layout:
     """Constants that depend only on the number of robots, built once per robot count."""
 
     def __init__(self, model: "SensorModel", n: int):
-        k = len(model._beacon_position)
+        k = len(model.beacon_positions)
         columns = n + k
         self.columns = columns
         # what each column of the geometry needs to be seen: robots by the camera, beacons by the beacon finder
@@ -136,9 +121,14 @@ class _Layout:
         self.both_range = np.concatenate([np.full(n, model._blob_max_range), np.full(k, model._beacon_detect)])
         self.half_fov = np.concatenate([np.full(n, model._blob_fov / 2.0), np.full(k, model._beacon_half_fov)])
         self.tolerance = np.concatenate([np.zeros(n), np.full(k, _WALL_TOLERANCE)])
-        # scratch: the laser's ranges, the pose geometry's local offsets, what the finders see
-        self.ranges, self.noise = np.empty((n, model._beams)), np.empty((n, model._beams))
+        # scratch, overwritten by every sense(): the pose geometry (centres, cos and sin of the headings, their
+        # conjugates; per robot and column the world offset, its robot-frame x and y, distance and bearing), the
+        # laser's ranges and noise, what the finders see
+        self.xy, self.cs, self.unheading = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=np.complex128)
+        self.offset = np.empty((n, columns), dtype=np.complex128)
         self.local = np.empty((2, n, columns))
+        self.distance, self.bearing = np.empty((n, columns)), np.empty((n, columns))
+        self.ranges, self.noise = np.empty((n, model._beams)), np.empty((n, model._beams))
         self.seen_index = np.empty(n * columns, dtype=np.int64)
         self.seen_range, self.seen_bearing = np.empty(n * columns), np.empty(n * columns)
 
@@ -180,9 +170,6 @@ class SensorModel:
         self._max_range = float(laser.max_range)
         self._noise_std = float(laser.noise_std)
         self._extent = np.array([arena.width, arena.height])
-        self._width, self._height = float(arena.width), float(arena.height)
-        ux, uy = self.beam_directions[:, 0], self.beam_directions[:, 1]
-        self._ux, self._uy = ux.copy(), uy.copy()
         step = float((self.beam_angles[-1] - self.beam_angles[0]) / (beams - 1)) if beams > 1 else 1.0
         # the robot hits' angular windows: (max_range + radius, radius, beams per radian, first beam's index)
         self._window = np.array([self._max_range + self.body_radius, self.body_radius, 1.0 / step,
@@ -198,7 +185,6 @@ class SensorModel:
         self._inner_occluders = _Occluders(*self._occluders(blocks, loose))
         self._all_occluders = _Occluders(*self._occluders(blocks, np.concatenate([loose, self.wall_segments[:4]])))
         bf, cam = scenario.beacon_finder, scenario.blob_finder
-        self._beacon_position = self.beacon_positions[:, 0] + 1j * self.beacon_positions[:, 1]
         # beacons in the closed arena box: a line from inside to one meets the arena walls only at its end
         self._beacons_in_box = bool(((self.beacon_positions >= 0.0) & (self.beacon_positions <= self._extent)).all())
         self._beacon_detect = float(bf.detect_range)
@@ -246,15 +232,6 @@ class SensorModel:
         corners = np.stack([poses[:, :1] + c * lx - s * ly, poses[:, 1:2] + s * lx + c * ly], axis=-1)
         return np.concatenate([corners, np.roll(corners, -1, axis=1)], axis=-1)
 
-    @staticmethod
-    def robot_frames(poses: np.ndarray) -> np.ndarray:
-        """(N, 4): centre x, centre y, cos heading, sin heading of each robot rectangle."""
-        frames = np.empty((len(poses), 4))
-        frames[:, :2] = poses[:, :2]
-        np.cos(poses[:, 2], out=frames[:, 2])
-        np.sin(poses[:, 2], out=frames[:, 3])
-        return frames
-
     def sense(self, poses: np.ndarray, rng: np.random.Generator, laser: bool = True) -> SensorFrame:
         """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise.
 
@@ -267,27 +244,7 @@ class SensorModel:
         beacons, blobs = self._sightings(geometry, laser)
         return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)
 
-    @staticmethod
-    def _poses_of(frames: np.ndarray) -> np.ndarray:
-        return np.column_stack([frames[:, 0], frames[:, 1], np.arctan2(frames[:, 3], frames[:, 2])])
-
-    def laser_ranges(self, frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """The laser alone, from (N, 4) robot_frames."""
-        return self._laser(_Geometry(self, self._poses_of(frames)), rng)
-
-    def beacon_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        return self._sightings(_Geometry(self, self._poses_of(frames)), True)[0]
-
-    def blob_readings(self, frames: np.ndarray) -> list[list[tuple[float, float, float]]]:
-        return self._sightings(_Geometry(self, self._poses_of(frames)), False)[1]
-
     # -- laser ------------------------------------------------------------------------------------
-
-    def beam_world_directions(self, frames: np.ndarray) -> np.ndarray:
-        """(N, beams, 2) unit vectors of every beam in the world frame."""
-        c, s = frames[:, 2:3], frames[:, 3:4]
-        bx, by = self._ux, self._uy
-        return np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
 
     def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
         n = g.n
