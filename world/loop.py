@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from world import protocol as wire
 from world.sim import World
@@ -17,7 +17,6 @@ WAITING, RUNNING, FINISHED = "waiting", "running", "finished"
 
 
 EVENT_KINDS = ("join", "removal", "arrival", "run", "values")   # what the loop publishes under keys.event(kind)
-REJECT_REASONS = ("undecodable", "wrong_robot", "unknown_robot", "stale", "bad_values")
 
 
 @dataclass
@@ -44,6 +43,8 @@ class RejectCounts:
             self._last_log = now
             log.warning("dropped message (%s): %s [%d dropped so far]", reason, detail, self.total)
 
+
+REJECT_REASONS = tuple(f.name for f in fields(RejectCounts) if not f.name.startswith("_"))
 
 Outbox = list[tuple[str, bytes]]
 
@@ -95,6 +96,8 @@ class LockstepLoop:
         return self._emit([(self.keys.event("removal"), self.world.remove_robot(robot_id, reason))])
 
     def on_command(self, key_robot: str | None, payload: bytes) -> None:
+        if self.phase == FINISHED:   # answers to the final observation, or late ones: the run is over
+            return
         try:
             command = wire.decode(payload, wire.Command)
         except wire.ProtocolError as exc:

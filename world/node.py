@@ -46,24 +46,23 @@ class Inbox:
     thread. The lock also keeps what is published in the order the loop emitted it.
     """
 
-    def __init__(self, loop: LockstepLoop, keys: wire.Keys, circuits: int):
+    def __init__(self, loop: LockstepLoop, keys: wire.Keys, circuits: int, publishers: "Publishers"):
         self.loop = loop
         self.keys = keys
         self.circuits = circuits
+        self.publishers = publishers
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.lock = threading.Lock()
-        self.publishers: Publishers | None = None   # set once declared; until then commands are only applied
 
     def on_command(self, sample) -> None:
         robot_id, payload = self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes()
         loop = self.loop
         with self.lock:
-            if loop.phase == FINISHED:   # answers to the final observation, or late ones: the run is over
-                return
             loop.on_command(robot_id, payload)
-            if loop.lockstep and self.publishers is not None:
-                while loop.ready():
-                    self.publishers.send(loop.advance())
+            if loop.lockstep:
+                outbox = advance_while_ready(loop)
+                if outbox:
+                    self.publishers.send(outbox)
 
     def on_robot_liveliness(self, sample) -> None:
         robot_id = self.keys.robot_of(str(sample.key_expr))
@@ -140,17 +139,16 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
     end_tick = max(1, round(options.sim_seconds / options.scenario.clock.dt))
     loop = LockstepLoop(world, keys, end_tick, options.robots, lockstep=options.clock == LOCKSTEP)
     loop.need_recorder = options.wait_recorder
-    inbox = Inbox(loop, keys, options.scenario.circuits)
     config = session_config("router", listen=list(options.listen), connect=list(options.connect),
                             config_file=options.zenoh_config)
     with open_session(config) as session:
+        inbox = Inbox(loop, keys, options.scenario.circuits, Publishers(session, keys))
         session.declare_subscriber(keys.all_cmds, inbox.on_command)
         session.liveliness().declare_subscriber(keys.alive_robots, inbox.on_robot_liveliness, history=True)
         session.liveliness().declare_subscriber(keys.alive_recorder, inbox.on_recorder_liveliness, history=True)
         config_reply = wire.encode(wire.WorldConfig(options.scenario.to_dict(), options.scenario.referee.circuit_values))
         session.declare_queryable(keys.config, lambda q: q.reply(keys.config, config_reply))
         session.declare_queryable(keys.set_values, inbox.on_set_values)
-        inbox.publishers = Publishers(session, keys)
         token = session.liveliness().declare_token(keys.alive_world)
         if on_ready:
             on_ready()
@@ -179,7 +177,7 @@ def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: thread
             next_tick = time.monotonic() + tick_period
         elif loop.phase == RUNNING:
             if options.clock == LOCKSTEP:
-                inbox.publish(_advance_while_ready, loop)   # after a leave or a join; commands step in callbacks
+                inbox.publish(advance_while_ready, loop)   # after a leave or a join; commands step in callbacks
             elif time.monotonic() >= next_tick:
                 inbox.publish(loop.advance)
                 next_tick += tick_period
@@ -188,7 +186,8 @@ def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: thread
             next_progress = time.monotonic() + _PROGRESS_EVERY
 
 
-def _advance_while_ready(loop: LockstepLoop) -> list:
+def advance_while_ready(loop: LockstepLoop) -> list:
+    """Every tick the loop can step now (in lockstep: once each robot has answered), as one outbox."""
     outbox = []
     while loop.ready():
         outbox += loop.advance()

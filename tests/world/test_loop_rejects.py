@@ -21,3 +21,16 @@ def test_each_bad_message_is_counted_under_its_reason():
     assert set(REJECT_REASONS) == set(loop.rejects.by_reason()) and loop.rejects.total == 5
     loop.on_command("r0", wire.encode(wire.Command(0, 0, "r0", 0.0, 0.0, -1, "x")))
     assert loop.rejects.total == 5 and loop.ready()
+
+
+def test_a_finished_run_takes_no_more_commands_and_counts_none_as_rejected():
+    loop = LockstepLoop(World(Scenario(), 0), wire.Keys("t"), end_tick=1, expected_robots=1)
+    loop.on_join("r0")
+    loop.start()
+    loop.on_command("r0", wire.encode(wire.Command(0, 0, "r0", 0.5, 0.0, -1, "x")))
+    loop.advance()   # tick 1 is the final observation
+    assert loop.phase == "finished"
+    late = wire.encode(wire.Command(1, 0, "r0", 0.5, 0.0, -1, "x"))
+    for payload in (late, b"\xff garbage"):
+        loop.on_command("r0", payload)
+    assert loop.rejects.total == 0 and loop.commands == {} and not loop.ready()
