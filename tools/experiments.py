@@ -231,10 +231,12 @@ def machine() -> dict:
             "processor": platform.processor() or platform.machine()}
 
 
-# What decides a trial's outcome: the simulator, the agents, and the code that builds and runs trials. Reports,
-# figures and the command line are left out, so editing them does not mark the phases of a batch as mixed.
+# What decides a trial's outcome: the simulator, the agents, the code that builds and runs trials, and the code
+# that turns a trial into its result.json (the analysis and the allocation tables it calls, and the recorder's
+# reader for trials over Zenoh). Reports, figures and the command line are left out, so editing them does not mark
+# the phases of a batch as mixed.
 TRIAL_SOURCES = ("world", "robot_agent", "tools/inproc.py", "tools/trials.py", "tools/experiments.py",
-                 "tools/calibrate.py")
+                 "tools/calibrate.py", "tools/analysis.py", "tools/allocation.py", "tools/recorder.py")
 
 
 def code_fingerprint(root: Path | None = None) -> dict:

@@ -148,13 +148,13 @@ def test_the_code_fingerprint_covers_what_runs_a_trial_not_the_reports(tmp_path)
     from tools.experiments import code_fingerprint
 
     for name in ("world/sim.py", "world/scenarios/paper.toml", "robot_agent/agent.py", "tools/inproc.py",
-                 "tools/report.py"):
+                 "tools/analysis.py", "tools/report.py"):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text("x = 1\n")
     before = code_fingerprint(tmp_path)["sources_sha256"]
     (tmp_path / "tools/report.py").write_text("x = 2\n")
     assert code_fingerprint(tmp_path)["sources_sha256"] == before
-    for name in ("world/scenarios/paper.toml", "robot_agent/agent.py", "tools/inproc.py"):
+    for name in ("world/scenarios/paper.toml", "robot_agent/agent.py", "tools/inproc.py", "tools/analysis.py"):
         (tmp_path / name).write_text("changed = True\n")
         assert code_fingerprint(tmp_path)["sources_sha256"] != before, name
         before = code_fingerprint(tmp_path)["sources_sha256"]
