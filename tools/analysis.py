@@ -58,6 +58,20 @@ def state_order(robots: int) -> list[str]:
     return [f"{h}:{robots - h}" for h in range(robots + 1)]
 
 
+def high_circuit(values) -> int:
+    """The high-value circuit (1-based) under these circuit values; circuit 1 while none are known."""
+    return 1 + max(range(len(values)), key=lambda i: values[i]) if values else 1
+
+
+def hl_state(circuits, high: int) -> str | None:
+    """The group's h:l state from each present robot's last circuit; None while there is no robot or some robot
+    has reached no target yet (its circuit None or 0)."""
+    if not circuits or not all(circuits):
+        return None
+    h = sum(1 for c in circuits if c == high)
+    return f"{h}:{len(circuits) - h}"
+
+
 class StateTracker:
     """Walks the events in time order, integrating how long each h:l state lasts."""
 
@@ -74,13 +88,11 @@ class StateTracker:
         self.bins: Counter = Counter()
 
     def high_circuit(self) -> int:
-        return 1 + max(range(len(self.values)), key=lambda i: self.values[i]) if self.values else 1
+        return high_circuit(self.values)
 
     def state_key(self) -> str:
-        if not self.present or any(r not in self.last_circuit for r in self.present):
-            return "unassigned"
-        high = sum(1 for r in self.present if self.last_circuit[r] == self.high_circuit())
-        return f"{high}:{len(self.present) - high}"
+        circuits = [self.last_circuit.get(r) for r in self.present]
+        return hl_state(circuits, self.high_circuit()) or "unassigned"
 
     def advance_to(self, stamp_ns: int) -> None:
         stamp_ns = max(stamp_ns, self.start_ns)
@@ -408,10 +420,6 @@ class _Serving:
     arrivals: int = 0
 
 
-def _high(values: tuple[float, ...] | None) -> int:
-    return 1 + max(range(len(values)), key=lambda i: values[i]) if values else 1
-
-
 def _direction(origin: int, to: int, high: int, values: tuple[float, ...] | None) -> str:
     if not values or len(set(values)) == 1:
         return ""
@@ -433,10 +441,7 @@ class _ChainTracker:
         self.moves: list[Move] = []
 
     def state(self) -> str | None:
-        if not self.present or any(r not in self.last_circuit for r in self.present):
-            return None
-        high = sum(1 for r in self.present if self.last_circuit[r] == _high(self.values))
-        return f"{high}:{len(self.present) - high}"
+        return hl_state([self.last_circuit.get(r) for r in self.present], high_circuit(self.values))
 
     def close_windows(self, t: float) -> None:
         """Fix the state at the end of the open window once time passes it (the next event is later)."""
@@ -467,7 +472,7 @@ class _ChainTracker:
         if isinstance(e, wire.ValuesEvent):
             values, d = tuple(e.values), None
             if self.values is not None and values != self.values:
-                d = self.disrupt(t, "values", detail=", ".join(f"{v:g}" for v in values), high=_high(values))
+                d = self.disrupt(t, "values", detail=", ".join(f"{v:g}" for v in values), high=high_circuit(values))
             self.values = values
             if d is not None:
                 d.state_after = self.state()   # the same split reads differently now
@@ -479,11 +484,11 @@ class _ChainTracker:
         d = None
         if isinstance(e, wire.RemovalEvent):
             d = self.disrupt(t, "removal", robot=robot, detail=e.reason, circuit=self.last_circuit.get(robot),
-                             high=_high(self.values))
+                             high=high_circuit(self.values))
             self.present.discard(robot)
         elif isinstance(e, wire.JoinEvent):
             if late:
-                d = self.disrupt(t, "join", robot=robot, high=_high(self.values))
+                d = self.disrupt(t, "join", robot=robot, high=high_circuit(self.values))
             self.present.add(robot)
         self.last_circuit.pop(robot, None)
         self.serving.pop(robot, None)   # a new agent under an old id: its first circuit is no move
@@ -493,7 +498,7 @@ class _ChainTracker:
     def arrive(self, robot: str, circuit: int, t: float) -> None:
         s = self.serving.setdefault(robot, _Serving())
         if circuit != s.streak_circuit:
-            s.streak_circuit, s.streak, s.streak_start, s.streak_high = circuit, 0, t, _high(self.values)
+            s.streak_circuit, s.streak, s.streak_start, s.streak_high = circuit, 0, t, high_circuit(self.values)
         s.streak += 1
         s.arrivals += 1
         if s.streak != self.min_stay or circuit == s.circuit:

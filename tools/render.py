@@ -14,7 +14,7 @@ from bisect import bisect_right
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tools.analysis import RunRecord, Summary, read_run, state_order, summarize
+from tools.analysis import RunRecord, Summary, high_circuit, hl_state, read_run, state_order, summarize
 from tools.info import RecordingInfo, open_recording, truncation_reported
 from tools.recorder import RecordingError
 from world import protocol as wire
@@ -63,7 +63,7 @@ class RunData:
 
     @property
     def high_circuit(self) -> int:
-        return 1 + max(range(len(self.values)), key=lambda i: self.values[i]) if self.values else 1
+        return high_circuit(self.values)
 
 
 def load(path: Path) -> RunData:
@@ -426,7 +426,7 @@ def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0,
                                            track.circuit[i], robot))
             trails.set_segments(segments)
             trails.set_color(colours)
-            state = _state_now(present, run.high_circuit)
+            state = hl_state(list(present.values()), run.high_circuit)
             title.set_text(f"{Path(info.path).name}: t = {_clock(t)} simulated, {len(present)} robots"
                            + (f", state {state}" if state else ""))
             writer.grab_frame()
@@ -456,14 +456,6 @@ def ffmpeg_binary() -> str | None:
     except (ImportError, RuntimeError):
         import shutil
         return shutil.which("ffmpeg")
-
-
-def _state_now(circuits: dict[str, int], high: int) -> str | None:
-    """h:l of the robots present, once each has reached a target."""
-    if not circuits or 0 in circuits.values():
-        return None
-    h = sum(1 for c in circuits.values() if c == high)
-    return f"{h}:{len(circuits) - h}"
 
 
 def _clock(seconds: float) -> str:
