@@ -596,8 +596,7 @@ def main(argv: list[str] | None = None) -> int:
         counts = record(args.output, args.namespace, args.connect, stop, args.wait, on_ready=on_ready,
                         zenoh_config=args.zenoh_config, foxglove=args.foxglove, on_finish=finished.append)
     except SessionError as exc:
-        reason = str(exc).split(" at /")[0].strip()  # Zenoh appends the Rust source location
-        print(f"{parser.prog}: error: no Zenoh router at {', '.join(args.connect)} after {args.wait:g} s: {reason}",
+        print(f"{parser.prog}: error: no Zenoh router at {', '.join(args.connect)} after {args.wait:g} s: {exc}",
               file=sys.stderr)
         return 2
     except OSError as exc:

@@ -207,8 +207,7 @@ def cmd_view(args) -> int:
     except ServerError as exc:
         raise UsageError(str(exc)) from None
     except SessionError as exc:
-        raise UsageError(f"no Zenoh router at {', '.join(connect)} after {args.wait:g} s: "
-                         f"{str(exc).split(' at /')[0].strip()}") from None
+        raise UsageError(f"no Zenoh router at {', '.join(connect)} after {args.wait:g} s: {exc}") from None
     per_topic = ", ".join(f"{topic} {count}" for topic, count in sorted(stats.published.items()))
     print(f"vchain view: {stats.received} messages from Zenoh, {sum(stats.published.values())} Foxglove messages "
           f"on {len(stats.published)} channels" + (f" ({per_topic})" if per_topic else "")
