@@ -362,12 +362,12 @@ def bench_floor(robots: int, ticks: int, workdir: Path, record_to: Path | None =
     result["memory"] = peak_rss
     result["scenario"] = run.scenario
     if record_to is not None:
-        result["recorded"] = _recorded_counts(record_to, run.keys)
+        result["recorded"] = recorded_counts(record_to, run.keys)
         result["recorder_exit"] = recorder_exit
     return result, dict(published)
 
 
-def _recorded_counts(path: Path, keys: wire.Keys) -> dict[str, int]:
+def recorded_counts(path: Path, keys: wire.Keys) -> dict[str, int]:
     """Messages per key of the run's namespace in the recording, read back with the real reader. The world config
     the recorder asked for itself, and channels it derives for viewers (outside the namespace), are no one's
     publications."""

@@ -21,7 +21,7 @@ import pytest
 from robot_agent.agent import actions_of
 from robot_agent.node import AGENT_LEASE_MS
 from robot_agent.policies import load_qtable
-from tools.bench import scenario_toml
+from tools.bench import recorded_counts, scenario_toml
 from tools.info import recover
 from tools.recorder import RECORDING_EPOCH_NS, read_recording
 from world import protocol as wire
@@ -181,15 +181,6 @@ def test_agents_wait_for_a_killed_world_without_spinning_and_rejoin_its_successo
     assert "waiting for it to come back" in waiter.stderr.read().decode()
 
 
-def _recorded_counts(path, namespace: str) -> dict[str, int]:
-    """Messages per key of the run's own namespace (the recorder adds channels of its own for viewers)."""
-    counts: dict[str, int] = {}
-    for topic, _, _ in read_recording(path):
-        if topic.startswith(namespace + "/"):
-            counts[topic] = counts.get(topic, 0) + 1
-    return counts
-
-
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
     """One lockstep run with three recorders: stopped with SIGINT and SIGTERM after the run, and one killed -9."""
@@ -250,10 +241,8 @@ def test_a_recorder_killed_9_leaves_a_file_recoverable_to_within_a_second(record
 @pytest.mark.parametrize("stop_signal", ["SIGINT", "SIGTERM"])
 def test_lockstep_recording_stopped_cleanly_holds_exactly_what_each_process_published(recorded_run, stop_signal):
     net, published = recorded_run["net"], recorded_run["published"]
-    recorded = _recorded_counts(recorded_run["paths"][stop_signal], net.namespace)
-    # progress starts before any recorder exists, and the config is a query answer, not a publication
-    recorded.pop(net.keys.progress)
-    recorded.pop(net.keys.config)
+    recorded = recorded_counts(recorded_run["paths"][stop_signal], net.keys)   # without the config: a query answer
+    recorded.pop(net.keys.progress)   # progress starts before any recorder exists
     print(f"{stop_signal}: published and recorded {sum(published.values())} messages on {len(published)} keys: "
           + json.dumps(published))
     assert recorded == published

@@ -5,11 +5,10 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import subprocess
-import sys
 
 import pytest
 
+from tests.processes import vchain
 from tools import bench, zenoh_floor
 from world.protocol.scenario import Scenario, load
 from world.sensors import axis_rectangles
@@ -19,15 +18,10 @@ from world import protocol as wire
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def vchain(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tools", *args], capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
-
-
 @pytest.mark.integration
 def test_a_tiny_benchmark_gives_one_well_formed_record_per_configuration(tmp_path):
     png = tmp_path / "scaling.png"
-    result = vchain("bench", "--json", "--robots", "2", "--sim-seconds", "3", "--png", str(png))
+    result = vchain("bench", "--json", "--robots", "2", "--sim-seconds", "3", "--png", str(png), timeout=180.0)
     assert result.returncode == 0, result.stderr[-3000:]
     records = [json.loads(line) for line in result.stdout.splitlines()]
     by_config = {(r["measure"], r["transport"]): r for r in records}
