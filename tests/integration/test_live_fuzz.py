@@ -19,6 +19,7 @@ import zenoh
 from tools.inproc import default_agents, run_inproc
 from tools.recorder import read_recording
 from world import protocol as wire
+from world.loop import REJECT_REASONS
 from world.protocol.scenario import load
 
 from .conftest import start, wait_until
@@ -162,7 +163,7 @@ def test_a_world_under_a_live_fuzz_rejects_and_counts_it_all_and_the_honest_run_
     print(f"the world logged {len(warnings)} rate-limited warnings, the last: {warnings[-1] if warnings else None}")
     assert sent >= 10_000
     assert warnings and all("dropped so far" in line for line in warnings)
-    assert report["rejected_by_reason"] == {reason: expected.get(reason, 0) for reason in report["rejected_by_reason"]}
+    assert report["rejected_by_reason"] == {reason: expected.get(reason, 0) for reason in REJECT_REASONS}
     assert report["ticks"] == SIM_SECONDS * 10
 
     reference: list[tuple[str, bytes]] = []
