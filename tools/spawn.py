@@ -266,8 +266,9 @@ def _progress_bar(monitor: Monitor, world: subprocess.Popen, seconds: float, sto
         while world.poll() is None:
             progress = monitor.progress
             if progress is not None:
-                move_to(bar, round(progress.stamp_ns / 1e9), f"{progress.robots} robots, {progress.phase}")
-            if stop.is_set():
+                phase = "stopping" if stop.is_set() else progress.phase
+                move_to(bar, round(progress.stamp_ns / 1e9), f"{progress.robots} robots, {phase}")
+            elif stop.is_set():
                 bar.set_postfix_str("stopping", refresh=False)
             time.sleep(0.2)
         progress = monitor.progress
