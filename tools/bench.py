@@ -18,7 +18,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 
-from tools.inproc import default_agents, run_inproc
 from tools.session import free_port, open_session, session_config
 from world import protocol as wire
 from world.protocol.scenario import Arena, Pose, Scenario
@@ -136,6 +135,8 @@ def recorder_record(floor: dict, expected: dict[str, int], recorded: dict[str, i
 # ---------------------------------------------------------------- in-process
 def bench_inproc(robots: int, sim_seconds: float, seed: int = 0) -> dict:
     """One in-process lockstep run, timed from the first command (after setup and the first observation)."""
+    from tools.inproc import default_agents, run_inproc
+
     scenario = bench_scenario(robots)
     first_tick: list[float] = []
 

@@ -27,11 +27,13 @@ def test_the_check_can_see_the_simulation_when_it_is_imported():
     assert "pymunk" in imported_modules("world.sim")
 
 
-def test_the_agent_command_line_does_not_load_the_sensor_compiler():
-    """`vchain agent` builds the whole command-line parser, which imports the simulation's modules; numba (about
-    100 MB resident) must still stay out of an agent process: only a SensorModel loads it."""
+def test_the_agent_command_line_does_not_load_the_simulation():
+    """`vchain agent` builds the whole command-line parser, which imports every command's module (bench,
+    experiments, view, ...); neither the simulation nor numba (about 100 MB resident) may come with them into an
+    agent process."""
     parsed = imported_modules("tools.cli") | imported_modules("tools.cli; tools.cli.build_parser()")
-    assert "world.sensors" in parsed and "numba" not in parsed and "world.sensor_kernels" not in parsed
+    assert {"tools.bench", "tools.experiments", "tools.view"} <= parsed
+    assert not [m for m in WORLD_INTERNALS + ("numba", "world.sensor_kernels") if m in parsed]
 
 
 def test_a_sensor_model_loads_the_compiled_kernels():
