@@ -551,15 +551,14 @@ class Analysis:
     summary: Summary
     interference: dict[int, tuple[int, int]]     # circuit -> (avoidances, traversals)
     chains: ChainReport
-    start_s: float = 0.0
-    end_s: float | None = None
 
     def interference_per_traversal(self) -> dict[int, float | None]:
         return {c: (a / n if n else None) for c, (a, n) in self.interference.items()}
 
     def to_json(self) -> dict:
         out = self.summary.to_json()
-        out["interference"] = {str(c): {"avoidances": a, "traversals": n, "per_traversal": a / n if n else None}
+        ratio = self.interference_per_traversal()
+        out["interference"] = {str(c): {"avoidances": a, "traversals": n, "per_traversal": ratio[c]}
                                for c, (a, n) in self.interference.items()}
         out["chains"] = self.chains.to_json()
         return out
@@ -573,7 +572,7 @@ def analyze(record: RunRecord, start_s: float = 0.0, end_s: float | None = None,
     chains.disruptions = [d for d in chains.disruptions if d.t >= start_s and (end_s is None or d.t <= end_s)]
     chains.other_moves = [m for m in chains.other_moves if m.t >= start_s and (end_s is None or m.t <= end_s)]
     interference = traversal_interference(record.statuses, circuits_of_targets(record), start_s, end_s)
-    return Analysis(summarize(record.events, start_s, end_s, bin_s), interference, chains, start_s, end_s)
+    return Analysis(summarize(record.events, start_s, end_s, bin_s), interference, chains)
 
 
 def _rank(circuit: int | None, high: int) -> str:
