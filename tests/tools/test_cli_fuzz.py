@@ -69,7 +69,7 @@ def stubbed_edges(tmp_path):
     """Every way a command starts real work ends in Reached; nothing touches signals, logging or the cwd."""
     import zenoh
 
-    from tools import bench, experiments, inproc, trials, view
+    from tools import experiments, inproc, trials, view
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(zenoh, "open", _stop)
@@ -77,8 +77,7 @@ def stubbed_edges(tmp_path):
         mp.setattr(trials, "run_trials", _stop)
         mp.setattr(trials, "ProcessPoolExecutor", _stop)
         mp.setattr(experiments, "run_trials", _stop)
-        mp.setattr(inproc, "run_inproc", _stop)
-        mp.setattr(bench, "run_inproc", _stop)
+        mp.setattr(inproc, "run_inproc", _stop)   # also what bench runs: it imports it where it runs it
         mp.setattr(view, "start_server", _stop)
         mp.setattr(signal, "signal", lambda *_: None)
         mp.setattr(logging, "basicConfig", lambda **_: None)
