@@ -327,11 +327,11 @@ class ConfigCapture:
 
 def record(output: Path, namespace: str, connect: list[str], stop: threading.Event,
            wait_seconds: float = 30.0, on_ready: Callable[[], None] | None = None,
-           zenoh_config: Path | None = None, foxglove: bool = True,
-           on_finish: Callable[[RecordingWriter], None] | None = None) -> dict[str, int]:
-    """Record `<namespace>/**` into `output` until `stop` is set; returns messages per key.
+           zenoh_config: Path | None = None, foxglove: bool = True) -> RecordingWriter:
+    """Record `<namespace>/**` into `output` until `stop` is set; returns the finished writer (its counts per
+    key, and what it wrote and rejected of the Foxglove channels).
 
-    With `foxglove`, the Foxglove channels are written beside the raw ones; `on_finish` sees the finished writer.
+    With `foxglove`, the Foxglove channels are written beside the raw ones.
 
     The world's config (its answer on `<ns>/world/config`, which is a queryable, not a publication) is
     recorded first on that key, so a recording describes its arena; without a world it is recorded when one
@@ -359,9 +359,7 @@ def record(output: Path, namespace: str, connect: list[str], stop: threading.Eve
                 _write_until_quiet(inbox, writer)
                 subscriber.undeclare()
                 _write_pending(inbox, writer, wait=0)
-    if on_finish is not None:
-        on_finish(writer)
-    return dict(writer.counts)
+    return writer
 
 
 # ---------------------------------------------------------------- reading
@@ -591,10 +589,9 @@ def main(argv: list[str] | None = None) -> int:
         recording.set()
         print(f"{parser.prog}: writing {args.output} ({args.namespace}/** from {', '.join(args.connect)})",
               file=sys.stderr)
-    finished: list[RecordingWriter] = []
     try:
-        counts = record(args.output, args.namespace, args.connect, stop, args.wait, on_ready=on_ready,
-                        zenoh_config=args.zenoh_config, foxglove=args.foxglove, on_finish=finished.append)
+        writer = record(args.output, args.namespace, args.connect, stop, args.wait, on_ready=on_ready,
+                        zenoh_config=args.zenoh_config, foxglove=args.foxglove)
     except SessionError as exc:
         print(f"{parser.prog}: error: no Zenoh router at {', '.join(args.connect)} after {args.wait:g} s: {exc}",
               file=sys.stderr)
@@ -605,11 +602,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{parser.prog}: interrupted before recording started", file=sys.stderr)
         return 130
-    writer = finished[0]
     if writer.foxglove_rejected:
         print(f"{parser.prog}: {writer.foxglove_rejected} messages could not be shown in Foxglove (kept raw)",
               file=sys.stderr)
-    print(_summary(counts, args.output, writer.foxglove_counts if args.foxglove else None), file=sys.stderr)
+    print(_summary(dict(writer.counts), args.output, writer.foxglove_counts if args.foxglove else None), file=sys.stderr)
     return 0
 
 
