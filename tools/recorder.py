@@ -242,8 +242,9 @@ def enqueue_into(inbox: queue.Queue) -> Callable[[Any], None]:
     return on_sample
 
 
-def _write_pending(inbox: queue.Queue, writer: RecordingWriter, wait: float) -> int:
-    """Write whatever is queued, waiting up to `wait` seconds for the first item; returns how many."""
+def write_pending(inbox: queue.Queue, writer, wait: float) -> int:
+    """Hand whatever is queued to writer.write(topic, payload) (a RecordingWriter, or the live view's bridge),
+    waiting up to `wait` seconds for the first item; returns how many."""
     written = 0
     try:
         item = inbox.get(timeout=wait) if wait > 0 else inbox.get_nowait()
@@ -258,7 +259,7 @@ def _write_pending(inbox: queue.Queue, writer: RecordingWriter, wait: float) -> 
 def _write_until_stopped(inbox: queue.Queue, writer: RecordingWriter, stop: threading.Event,
                          on_idle: Callable[[], None] = lambda: None) -> None:
     while not stop.is_set():
-        _write_pending(inbox, writer, wait=0.1)
+        write_pending(inbox, writer, wait=0.1)
         on_idle()
         writer.maybe_flush()  # also when idle, so the last messages are durable within a second
 
@@ -267,7 +268,7 @@ def _write_until_quiet(inbox: queue.Queue, writer: RecordingWriter) -> None:
     # A put with BLOCK returns once queued, not delivered: without this wait a recorder stopped right
     # after a 20,000-message burst lost up to 30% of it. Stop only after a short silence.
     deadline = time.monotonic() + STOP_LINGER_LIMIT_SECONDS
-    while time.monotonic() < deadline and _write_pending(inbox, writer, wait=STOP_QUIET_SECONDS):
+    while time.monotonic() < deadline and write_pending(inbox, writer, wait=STOP_QUIET_SECONDS):
         pass
 
 
@@ -358,7 +359,7 @@ def record(output: Path, namespace: str, connect: list[str], stop: threading.Eve
                 token.undeclare()
                 _write_until_quiet(inbox, writer)
                 subscriber.undeclare()
-                _write_pending(inbox, writer, wait=0)
+                write_pending(inbox, writer, wait=0)
     return writer
 
 

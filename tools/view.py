@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Callable
 
 from tools import foxglove as channels
-from tools.recorder import ConfigCapture, enqueue_into, foxglove_channels
+from tools.recorder import ConfigCapture, enqueue_into, foxglove_channels, write_pending
 from tools.session import open_session, session_config
 from world.protocol import Keys
 
@@ -146,13 +146,7 @@ def view(options: ViewOptions, stop: threading.Event,
 def _bridge_until_stopped(inbox: queue.Queue, bridge: Bridge, stop: threading.Event, on_idle: Callable[[], None]):
     while not stop.is_set():
         on_idle()
-        try:
-            item = inbox.get(timeout=WAIT_SLICE_SECONDS)
-            while True:
-                bridge.write(*item)
-                item = inbox.get_nowait()
-        except queue.Empty:
-            pass
+        write_pending(inbox, bridge, wait=WAIT_SLICE_SECONDS)
 
 
 # ---------------------------------------------------------------- command line
