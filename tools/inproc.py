@@ -1,10 +1,13 @@
-"""In-process transport: the same world loop and agent cores exchanging the same encoded bytes, without Zenoh.
+"""In-process transport: the same world loop and agent cores exchanging the same messages, without Zenoh.
 
 Each agent still receives only its own observation; the order of messages is the lockstep order of the Zenoh run.
+As in ROS 2's intra-process transport, messages pass as objects and are encoded only for the sink (the recorder).
+The world builds each message exactly as decoding its bytes would (tests/world/test_wire_identity.py checks that),
+so the run is the same as over Zenoh, bit for bit.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -20,14 +23,15 @@ from world.sim import World
 class InprocResult:
     loop: LockstepLoop
     agents: dict[str, Agent]
-    events: list = field(default_factory=list)
     messages: int = 0
 
 
 def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int, sim_seconds: float,
                namespace: str = wire.DEFAULT_NAMESPACE, sink: Callable[[str, bytes], None] | None = None,
-               on_tick: Callable[[LockstepLoop], None] | None = None) -> InprocResult:
-    """Run one lockstep trial; `sink` sees every (key, payload) in publish order, as a recorder would."""
+               on_tick: Callable[[LockstepLoop], None] | None = None,
+               on_message: Callable[[str, object], None] | None = None) -> InprocResult:
+    """Run one lockstep trial. `sink` sees every (key, payload) in publish order, as a recorder would;
+    `on_message` sees the same as (key, message), for a caller that would only decode the payload again."""
     keys = wire.Keys(namespace)
     world = World(scenario, seed)
     loop = LockstepLoop(world, keys, max(1, round(sim_seconds / scenario.clock.dt)), len(agent_options))
@@ -37,17 +41,18 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
     agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
     obs_keys = {keys.obs(rid): rid for rid in agents}
     result = InprocResult(loop, agents)
+    tap = _tap(sink, on_message)
     for robot_id in agents:
         loop.on_join(robot_id)
     pending = loop.start()
     while True:
-        for key, payload in pending:
+        for key, msg in pending:
             result.messages += 1
-            if sink is not None:
-                sink(key, payload)
+            if tap is not None:
+                tap(key, msg)
             robot_id = obs_keys.get(key)
             if robot_id is not None:
-                _answer(agents[robot_id], payload, keys, loop, sink, result)
+                _answer(agents[robot_id], msg, keys, loop, tap, result)
         if loop.phase == FINISHED:
             break
         if on_tick is not None:
@@ -58,18 +63,29 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
     return result
 
 
-def _answer(agent: Agent, payload: bytes, keys: wire.Keys, loop: LockstepLoop, sink, result: InprocResult) -> None:
-    obs = wire.decode(payload, wire.Observation)
+def _tap(sink, on_message):
+    """One callable for what the caller listens to; None when nothing listens, so nothing is encoded."""
+    if sink is None:
+        return on_message
+
+    def tap(key: str, msg) -> None:
+        sink(key, wire.encode(msg))
+        if on_message is not None:
+            on_message(key, msg)
+    return tap
+
+
+def _answer(agent: Agent, obs: wire.Observation, keys: wire.Keys, loop: LockstepLoop, tap,
+            result: InprocResult) -> None:
     if obs.final:
         return
     command, status = agent.step(obs)
-    cmd_payload = wire.encode(command)
-    loop.on_command(agent.robot_id, cmd_payload)
+    loop.accept(agent.robot_id, command)
     result.messages += 1 + (status is not None)
-    if sink is not None:
-        sink(keys.cmd(agent.robot_id), cmd_payload)
+    if tap is not None:
+        tap(keys.cmd(agent.robot_id), command)
         if status is not None:
-            sink(keys.status(agent.robot_id), wire.encode(status))
+            tap(keys.status(agent.robot_id), status)
 
 
 def default_agents(robots: int, controller: str = "vc", seed: int = 0, circuits: list[int] | None = None,

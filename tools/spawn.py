@@ -360,18 +360,17 @@ def _run_inproc(args, robot_ids: list[str], circuits: list[int], seconds: float,
         writer.write(wire.Keys(args.namespace).config, world_config_payload(scenario))
     events_prefix = f"{args.namespace}/world/event/"
 
-    def sink(key: str, payload: bytes) -> None:
-        if writer is not None:
-            writer.write(key, payload)
+    def on_message(key: str, msg) -> None:
         if key.startswith(events_prefix):
-            monitor.events.append(wire.decode(payload))
+            monitor.events.append(msg)
 
     with progress_bar(total=round(seconds), unit="sim s", desc="simulating (inproc)") as bar:
         def on_tick(loop) -> None:
             if loop.world.tick % 50 == 0:
                 move_to(bar, round(loop.world.stamp_ns / 1e9))
         try:
-            run_inproc(scenario, options, args.seed, seconds, args.namespace, sink, on_tick)
+            run_inproc(scenario, options, args.seed, seconds, args.namespace,
+                       writer.write if writer is not None else None, on_tick, on_message)
         finally:
             if writer is not None:
                 writer.finish()

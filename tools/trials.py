@@ -180,14 +180,13 @@ def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int],
     payloads: list[bytes] = []
     tallies: Tallies = {}
 
-    def sink(key: str, payload: bytes) -> None:
+    def on_message(key: str, msg) -> None:
         if key.startswith(prefix):
-            payloads.append(bytes(payload))
+            payloads.append(wire.encode(msg))
         elif key.endswith("/status"):
-            status = wire.decode(payload, wire.AgentStatus)
-            tallies.setdefault(status.robot_id, []).append((status.stamp_ns, status.avoidances))
+            tallies.setdefault(msg.robot_id, []).append((msg.stamp_ns, msg.avoidances))
 
-    result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, sink=sink)
+    result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, on_message=on_message)
     avoidances = {rid: int(agent.tally.avoidances) for rid, agent in result.agents.items()}
     return payloads, avoidances, tallies
 

@@ -1,6 +1,7 @@
-"""The world's run loop without I/O: joins, leaves, commands and value changes in; keyed encoded messages out.
+"""The world's run loop without I/O: joins, leaves, commands and value changes in; keyed messages out.
 
-The Zenoh node and the in-process runner both drive this object, so both produce the same bytes in the same order.
+The Zenoh node and the in-process runner both drive this object, so both see the same messages in the same order.
+Encoding is theirs: the Zenoh node encodes everything it puts; the in-process runner only what it records.
 """
 from __future__ import annotations
 
@@ -46,7 +47,7 @@ class RejectCounts:
 
 REJECT_REASONS = tuple(f.name for f in fields(RejectCounts) if not f.name.startswith("_"))
 
-Outbox = list[tuple[str, bytes]]
+Outbox = list[tuple[str, object]]   # (key, protocol message)
 
 
 class LockstepLoop:
@@ -96,12 +97,19 @@ class LockstepLoop:
         return self._emit([(self.keys.event("removal"), self.world.remove_robot(robot_id, reason))])
 
     def on_command(self, key_robot: str | None, payload: bytes) -> None:
+        """A command as it came over the wire: decoded and checked, or counted as undecodable."""
         if self.phase == FINISHED:   # answers to the final observation, or late ones: the run is over
             return
         try:
             command = wire.decode(payload, wire.Command)
         except wire.ProtocolError as exc:
             self.rejects.count("undecodable", str(exc))
+            return
+        self.accept(key_robot, command)
+
+    def accept(self, key_robot: str | None, command: wire.Command) -> None:
+        """A decoded command (or one from an in-process agent) for the tick it names."""
+        if self.phase == FINISHED:
             return
         if key_robot != command.robot_id:
             self.rejects.count("wrong_robot", f"{command.robot_id} on the key of {key_robot}")
@@ -179,16 +187,13 @@ class LockstepLoop:
             self.phase = RUNNING
         return self._observe()
 
-    def progress(self, wall_seconds: float) -> tuple[str, bytes]:
+    def progress(self, wall_seconds: float) -> tuple[str, wire.Progress]:
         msg = wire.Progress(self.world.tick, self.world.stamp_ns, self.end_tick * self.world.dt_ns,
                             len(self.world.robot_ids), self.phase, wall_seconds)
-        return self.keys.progress, wire.encode(msg)
+        return self.keys.progress, msg
 
-    def _emit(self, messages: list[tuple[str, object]]) -> Outbox:
-        out = []
-        published, encode = self.published, wire.encode
-        for key, msg in messages:
-            payload = encode(msg)
+    def _emit(self, messages: Outbox) -> Outbox:
+        published = self.published
+        for key, _ in messages:
             published[key] = published.get(key, 0) + 1
-            out.append((key, payload))
-        return out
+        return messages

@@ -124,13 +124,14 @@ class Publishers:
             if key not in self.by_key:
                 self.by_key[key] = self.session.declare_publisher(key, congestion_control=block)
 
-    def send(self, messages: list[tuple[str, bytes]]) -> None:
-        for key, payload in messages:
+    def send(self, messages: list[tuple[str, object]]) -> None:
+        encode = wire.encode
+        for key, msg in messages:
             publisher = self.by_key.get(key)
             if publisher is None:   # a key no one foresaw: declared here, wherever that is
                 self.prepare([key])
                 publisher = self.by_key[key]
-            publisher.put(payload)
+            publisher.put(encode(msg))
 
 
 def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> LockstepLoop:

@@ -156,6 +156,7 @@ class World:
         laser_due = self._last_scan is None or self._last_scan[0] != ids or self.tick % self._laser_every == 0
         frame = self.sensors.sense(poses, self.rng, laser=laser_due)
         if laser_due:
+            frame.laser_ranges.flags.writeable = False   # as a decoded observation's: agents share these rows
             self._last_scan = (list(ids), frame)
             return frame
         last = self._last_scan[1]
