@@ -80,7 +80,7 @@ def _answer(agent: Agent, obs: wire.Observation, keys: wire.Keys, loop: Lockstep
     if obs.final:
         return
     command, status = agent.step(obs)
-    loop.accept(agent.robot_id, command)
+    loop.on_local_command(agent.robot_id, command)
     result.messages += 1 + (status is not None)
     if tap is not None:
         tap(keys.cmd(agent.robot_id), command)

@@ -105,12 +105,20 @@ class LockstepLoop:
         except wire.ProtocolError as exc:
             self.rejects.count("undecodable", str(exc))
             return
-        self.accept(key_robot, command)
+        self._accept(key_robot, command)
 
-    def accept(self, key_robot: str | None, command: wire.Command) -> None:
-        """A decoded command (or one from an in-process agent) for the tick it names."""
+    def on_local_command(self, robot_id: str, command: wire.Command) -> None:
+        """A command object from an in-process agent: checked as its bytes would be over the wire."""
         if self.phase == FINISHED:
             return
+        try:
+            command = wire.as_received(command)
+        except wire.ProtocolError as exc:
+            self.rejects.count("undecodable", str(exc))
+            return
+        self._accept(robot_id, command)
+
+    def _accept(self, key_robot: str | None, command: wire.Command) -> None:
         if key_robot != command.robot_id:
             self.rejects.count("wrong_robot", f"{command.robot_id} on the key of {key_robot}")
         elif command.robot_id not in self.world.targets:

@@ -57,7 +57,7 @@ def run_checking_every_message(robots: int, seconds: float, seed: int) -> dict[s
                 for answer in (command, status) if status is not None else (command,):
                     counts[type(answer).__name__] = counts.get(type(answer).__name__, 0) + 1
                     assert roundtrip_differences(answer) == []
-                loop.accept(msg.robot_id, command)
+                loop.on_local_command(msg.robot_id, command)
         if loop.phase == FINISHED:
             return counts
         if loop.world.tick == 300:   # a value change and a breakdown half-way, so their events are checked too

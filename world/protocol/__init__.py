@@ -642,5 +642,14 @@ _FAST_DECODERS: dict[str, tuple[type, Any]] = {"Observation": (Observation, _fas
                                                "Command": (Command, _fast_command)}
 
 
+def as_received(msg: Any) -> Any:
+    """`msg` as its receiver would decode it from its bytes, for messages handed over in-process: `msg` itself
+    when it already is exactly that (for a command, checked without encoding it), else decode(encode(msg)),
+    which converts what the wire converts and raises ProtocolError for what a receiver would drop."""
+    if msg.__class__ is Command and _fast_command(msg.__dict__) is not None:
+        return msg
+    return decode(encode(msg), type(msg))
+
+
 def message_types() -> dict[str, type]:
     return dict(_REGISTRY)
