@@ -61,8 +61,8 @@ def add_run_arguments(parser) -> None:
                         help="record the whole namespace to OUT/run.mcap (default)")
     parser.add_argument("--no-record", dest="record", action="store_false", help="do not record")
     parser.add_argument("--transport", choices=("zenoh", "inproc"), default="zenoh",
-                        help="zenoh: one OS process per robot (default); inproc: the same cores and bytes in "
-                             "this process, no Zenoh (for batches; same results for the same seed)")
+                        help="zenoh: one OS process per robot (default); inproc: the same cores in this "
+                             "process, no Zenoh (for batches; the same recording for the same seed)")
     parser.add_argument("--out", type=Path, default=Path("runs"),
                         help="directory under which a run directory is made (default: %(default)s)")
     add_network(parser, listen=True)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from world import protocol as wire
-from world.loop import REJECT_REASONS, LockstepLoop
+from world.loop import LockstepLoop
 from world.protocol.scenario import Scenario
 from world.sim import World
 
@@ -22,7 +22,7 @@ def test_each_bad_message_is_counted_under_its_reason():
     loop.on_set_values((1.0, 2.0, 3.0))
     assert loop.rejects.by_reason() == {"undecodable": 1, "wrong_robot": 1, "unknown_robot": 1, "stale": 1,
                                         "bad_values": 1}
-    assert set(REJECT_REASONS) == set(loop.rejects.by_reason()) and loop.rejects.total == 5
+    assert loop.rejects.total == 5
     loop.on_command("r0", wire.encode(wire.Command(0, 0, "r0", 0.0, 0.0, -1, "x")))
     assert loop.rejects.total == 5 and loop.ready()
 
