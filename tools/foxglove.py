@@ -16,6 +16,7 @@ import orjson
 
 from robot_agent.agent import actions_of
 from tools.analysis import NS_PER_S, StateTracker
+from tools.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX, rgba
 from world import protocol as wire
 from world.protocol.scenario import RobotBody, Scenario, SINK, SOURCE, from_dict
 
@@ -30,10 +31,9 @@ LASER_PERIOD_S = 0.5    # 2 Hz, at the world states: every 5 Hz scan would add a
 ARENA_PERIOD_S = 10.0   # the static arena again, for viewers that connect late
 RECENT_PERFORMANCE_S = 300.0   # the window of the recent performance, as analysis bins it
 
-# Circuit colours (RGBA 0-1): circuit 1 orange, circuit 2 blue, then more of matplotlib's tab10; grey for none.
-CIRCUIT_COLOURS = ((1.0, 0.50, 0.05, 1.0), (0.12, 0.47, 0.71, 1.0), (0.17, 0.63, 0.17, 1.0),
-                   (0.84, 0.15, 0.16, 1.0), (0.58, 0.40, 0.74, 1.0))
-NO_CIRCUIT_COLOUR = (0.6, 0.6, 0.6, 1.0)
+# Circuit colours (RGBA 0-1), the PNGs' (tools/colours.py); grey for none.
+CIRCUIT_COLOURS = tuple(rgba(c) for c in CIRCUIT_HEX)
+NO_CIRCUIT_COLOUR = rgba(NO_CIRCUIT_HEX)
 WALL_COLOUR, BLOCK_COLOUR, TEXT_COLOUR = (0.35, 0.35, 0.38, 1.0), (0.25, 0.25, 0.28, 1.0), (1.0, 1.0, 1.0, 1.0)
 WALL_HEIGHT, WALL_THICKNESS, ROBOT_HEIGHT = 0.5, 0.08, 0.3
 

@@ -17,13 +17,14 @@ from pathlib import Path
 from tools.analysis import RunRecord, Summary, high_circuit, hl_state, read_run, state_order, summarize
 from tools.info import RecordingInfo, open_recording, truncation_reported
 from tools.recorder import RecordingError
+from tools.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX
 from world import protocol as wire
 from world.protocol.scenario import SOURCE, Scenario
 
 NS_PER_S = 1_000_000_000
 GAP_SECONDS = 1.5            # a longer gap between two poses of a robot is not drawn as a line
-NO_CIRCUIT_COLOUR = "0.55"
-CIRCUIT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+NO_CIRCUIT_COLOUR = NO_CIRCUIT_HEX
+CIRCUIT_COLOURS = CIRCUIT_HEX
 MAX_FRAMES = 900
 PICTURE_INCHES = (10.5, 4.9)   # a full-width figure in print, with fonts that stay readable there
 PICTURE_DPI = 200

@@ -209,3 +209,12 @@ def test_a_bad_message_is_counted_and_skipped_not_raised():
     obs = wire.Observation(0, 0, "r0", (1.0, 1.0, 0.0), np.ones(181, "<f4"), (), (), False, False, None, False)
     assert channels.feed(KEYS.obs("r0"), wire.encode(obs)) == []
     assert {m.topic for m in channels.feed(KEYS.state, state_payload(0.5, ("r0",)))} == {"/tf", "/scene", "/group"}
+
+
+def test_a_circuit_has_the_same_colour_in_foxglove_as_in_the_pngs():
+    from matplotlib.colors import to_rgba
+
+    from tools import render
+    for circuit in range(1, 8):
+        assert foxglove.circuit_colour(circuit) == pytest.approx(to_rgba(render.circuit_colour(circuit))), circuit
+    assert foxglove.circuit_colour(None) == pytest.approx(to_rgba(render.NO_CIRCUIT_COLOUR))
