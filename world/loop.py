@@ -50,6 +50,10 @@ REJECT_REASONS = tuple(f.name for f in fields(RejectCounts) if not f.name.starts
 Outbox = list[tuple[str, object]]   # (key, protocol message)
 
 
+def _decode_command(payload: bytes) -> wire.Command:
+    return wire.decode(payload, wire.Command)
+
+
 class LockstepLoop:
     """Tick k goes out to every live robot; the world steps once each has answered tick k or left."""
 
@@ -98,27 +102,20 @@ class LockstepLoop:
 
     def on_command(self, key_robot: str | None, payload: bytes) -> None:
         """A command as it came over the wire: decoded and checked, or counted as undecodable."""
-        if self.phase == FINISHED:   # answers to the final observation, or late ones: the run is over
-            return
-        try:
-            command = wire.decode(payload, wire.Command)
-        except wire.ProtocolError as exc:
-            self.rejects.count("undecodable", str(exc))
-            return
-        self._accept(key_robot, command)
+        self._take(key_robot, _decode_command, payload)
 
     def on_local_command(self, robot_id: str, command: wire.Command) -> None:
         """A command object from an in-process agent: checked as its bytes would be over the wire."""
-        if self.phase == FINISHED:
+        self._take(robot_id, wire.as_received, command)
+
+    def _take(self, key_robot: str | None, received, value) -> None:
+        if self.phase == FINISHED:   # answers to the final observation, or late ones: the run is over
             return
         try:
-            command = wire.as_received(command)
+            command = received(value)
         except wire.ProtocolError as exc:
             self.rejects.count("undecodable", str(exc))
             return
-        self._accept(robot_id, command)
-
-    def _accept(self, key_robot: str | None, command: wire.Command) -> None:
         if key_robot != command.robot_id:
             self.rejects.count("wrong_robot", f"{command.robot_id} on the key of {key_robot}")
         elif command.robot_id not in self.world.targets:
