@@ -6,12 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from robot_agent.node import agent_for
-from tools.inproc import default_agents
+from tools.inproc import default_agents, run_inproc
 from world import protocol as wire
-from world.loop import FINISHED, LockstepLoop
 from world.protocol.scenario import Scenario
-from world.sim import World
 
 
 def differences(sent, received, path: str = "") -> list[str]:
@@ -40,31 +37,21 @@ def roundtrip_differences(msg) -> list[str]:
 
 
 def run_checking_every_message(robots: int, seconds: float, seed: int) -> dict[str, int]:
-    """The in-process runner's loop, checking each message the world and the agents hand over; count by type."""
-    scenario = Scenario()
-    loop = LockstepLoop(World(scenario, seed), wire.Keys("t"), round(seconds / scenario.clock.dt), robots)
-    agents = {o.robot_id: agent_for(o, scenario) for o in default_agents(robots, seed=seed)}
-    for robot_id in agents:
-        loop.on_join(robot_id)
+    """An in-process run that checks each message the world and the agents hand over; counts by type."""
     counts: dict[str, int] = {}
-    pending = loop.start()
-    while True:
-        for _, msg in pending:
-            counts[type(msg).__name__] = counts.get(type(msg).__name__, 0) + 1
-            assert roundtrip_differences(msg) == []
-            if isinstance(msg, wire.Observation) and not msg.final:
-                command, status = agents[msg.robot_id].step(msg)
-                for answer in (command, status) if status is not None else (command,):
-                    counts[type(answer).__name__] = counts.get(type(answer).__name__, 0) + 1
-                    assert roundtrip_differences(answer) == []
-                loop.on_local_command(msg.robot_id, command)
-        if loop.phase == FINISHED:
-            return counts
-        if loop.world.tick == 300:   # a value change and a breakdown half-way, so their events are checked too
+
+    def check(key: str, msg) -> None:
+        counts[type(msg).__name__] = counts.get(type(msg).__name__, 0) + 1
+        assert roundtrip_differences(msg) == []
+
+    def midway(loop) -> None:   # a value change and a breakdown half-way, so their events are checked too
+        if loop.world.tick == 300:
             loop.on_set_values((3.0, 1.0))
-            pending = loop.advance() + loop.on_leave("r1", "killed")
-        else:
-            pending = loop.advance()
+            for key, msg in loop.on_leave("r1", "killed"):
+                check(key, msg)
+
+    run_inproc(Scenario(), default_agents(robots, seed=seed), seed, seconds, "t", on_tick=midway, on_message=check)
+    return counts
 
 
 @pytest.mark.parametrize("seed", [0, 5])
