@@ -136,8 +136,8 @@ class ObservationServer:
     """Answers each observation with a command inside Zenoh's callback, and posts the end of the run (the final
     observation, or the world's loss) for the main thread.
 
-    Answering on Zenoh's thread, instead of handing every observation to the main thread, takes one thread
-    wake-up per robot out of every lockstep tick. The lock keeps the agent whole if Zenoh ever calls from two
+    Answering on Zenoh's callback thread, instead of handing every observation on to the main thread, takes one
+    thread wake-up per robot out of every lockstep tick. The lock keeps the agent whole if Zenoh ever calls from two
     threads at once, and lets close() save the Q-table after the last answer.
     """
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tools.analysis import RunRecord, Summary, high_circuit, hl_state, read_run, state_order, summarize
+from tools.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX
 from tools.info import RecordingInfo, open_recording, truncation_reported
 from tools.recorder import RecordingError
-from tools.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX
 from world import protocol as wire
 from world.protocol.scenario import SOURCE, Scenario
 

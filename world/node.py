@@ -41,8 +41,9 @@ class Inbox:
     """Everything Zenoh hands the world, applied to the loop under one lock, in arrival order.
 
     In lockstep, commands are applied in Zenoh's callback, and the callback that brings the last command of a
-    tick also steps the world and publishes the next tick: no hand-over to another thread on the lockstep's
-    critical path. Everything else (joins, leaves, value changes, the recorder) is queued for the world's own
+    tick also steps the world and publishes the next tick: no hand-over to a thread of ours on the lockstep's
+    critical path (zenoh-python itself runs callbacks on a Python thread it feeds from its network thread;
+    running them on the network thread was slower, docs/performance.md). Everything else (joins, leaves, value changes, the recorder) is queued for the world's own
     thread. The lock also keeps what is published in the order the loop emitted it.
     """
 

@@ -162,9 +162,6 @@ class World:
         last = self._last_scan[1]
         return SensorFrame(last.laser_ranges, last.beacons, frame.blobs)
 
-    def _odometry(self, poses: np.ndarray) -> np.ndarray:
-        return np.array(self._odometry_poses(poses)).reshape(-1, 3)
-
     def _odometry_poses(self, poses: np.ndarray) -> list[tuple[float, float, float]]:
         """Noisy (x, y, heading) per robot. One draw of standard normals serves the x, y noise of every robot and
         then the heading noise of every robot: the same numbers, in the same order, as two normal() calls."""
