@@ -56,6 +56,7 @@ class Laser:
         self.left = np.flatnonzero(side & (self.angles > 0))
         # each of these is one run of indices: a slice reads the same beams, cheaper than fancy indexing
         self._front, self._right, self._left = (self._run(self.front), self._run(self.right), self._run(self.left))
+        self._front_is_run = isinstance(self._front, slice)
         self._last_scan: np.ndarray | None = None     # the read-only scan whose clearance is _last_clearance
         self._last_clearance = math.inf
 
@@ -73,8 +74,14 @@ class Laser:
         # A controller asks twice per observation; a decoded scan is read-only, so its answer can be kept.
         if laser_ranges is self._last_scan:
             return self._last_clearance
-        clearance = float(np.minimum.reduce(laser_ranges[self._front]))
-        if isinstance(laser_ranges, np.ndarray) and not laser_ranges.flags.writeable:
+        scan = memoryview(laser_ranges)
+        # min() over the buffer gives np.minimum.reduce's float without a ufunc call: in an agent process, whose
+        # caches the other processes keep emptying, one such call costs microseconds (docs/performance.md)
+        if self._front_is_run:
+            clearance = min(scan[self._front])
+        else:
+            clearance = float(np.minimum.reduce(laser_ranges[self._front]))
+        if scan.readonly:
             self._last_scan, self._last_clearance = laser_ranges, clearance
         return clearance
 

@@ -603,8 +603,11 @@ def _fast_observation(body: dict) -> Observation | None:
         if arrival is None:
             return None
     ranges = _frombuffer(laser, _FLOAT32_LE)
-    if b"\x00" in _isfinite_array(ranges).tobytes():   # a non-finite value: the general path says which error
-        return None
+    # A float32 is inf or nan only if its top byte (little-endian: the 4th) is 0x7f or 0xff; byte tests are much
+    # cheaper than a ufunc, so the exact test runs only when such a byte is there (huge finite values pass it).
+    high = laser[3::4]
+    if (b"\x7f" in high or b"\xff" in high) and b"\x00" in _isfinite_array(ranges).tobytes():
+        return None   # a non-finite value: the general path says which error
     msg = _object_new(Observation)
     _object_setattr(msg, "__dict__", {
         "tick": tick, "stamp_ns": stamp_ns, "robot_id": robot_id, "pose": (x, y, heading), "laser_ranges": ranges,
