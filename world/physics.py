@@ -48,6 +48,7 @@ class Physics:
         self._fast = _chipmunk is not None and hasattr(self.space, "_space")
         self._cached_ids: list[str] | None = None   # the ids whose poses _cached_poses holds, in order
         self._cached_poses: np.ndarray | None = None
+        self._cached_rows: list[tuple[float, float, float]] = []   # the same poses as Python floats
         self._handles: list = []                      # their bodies' Chipmunk handles (fast path)
 
     def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
@@ -73,12 +74,18 @@ class Physics:
         if self._cached_ids is not None and self._cached_ids == robot_ids:
             return self._cached_poses
         bodies = [self.bodies[r] for r in robot_ids]
-        poses = self._read(bodies)
-        self._cached_ids, self._cached_poses = list(robot_ids), poses
+        self._cache(self._read(bodies))
+        self._cached_ids = list(robot_ids)
         self._handles = [body._body for body in bodies] if self._fast else []
-        return poses
+        return self._cached_poses
 
-    def _read(self, bodies: list[pymunk.Body]) -> np.ndarray:
+    def pose_rows(self, robot_ids: list[str]) -> list[tuple[float, float, float]]:
+        """poses() as Python floats, an (x, y, heading) tuple per robot: no numpy call to read them."""
+        self.poses(robot_ids)
+        return self._cached_rows
+
+    def _read(self, bodies: list[pymunk.Body]) -> list[float]:
+        """x, y, heading of each body, one flat list."""
         if self._fast:
             get_position, get_angle = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetAngle
             values = []
@@ -86,11 +93,14 @@ class Physics:
                 handle = body._body
                 p = get_position(handle)
                 values += (p.x, p.y, get_angle(handle))
-        else:
-            values = [v for body in bodies for v in (*body.position, body.angle)]
-        poses = np.fromiter(values, dtype=np.float64, count=len(values)).reshape(len(bodies), 3)
+            return values
+        return [v for body in bodies for v in (*body.position, body.angle)]
+
+    def _cache(self, values: list[float]) -> None:
+        poses = np.fromiter(values, dtype=np.float64, count=len(values)).reshape(len(values) // 3, 3)
         poses.flags.writeable = False
-        return poses
+        self._cached_poses = poses
+        self._cached_rows = list(zip(values[0::3], values[1::3], values[2::3]))
 
     def is_free(self, x: float, y: float, clearance: float) -> bool:
         return all(math.hypot(b.position.x - x, b.position.y - y) >= clearance for b in self.bodies.values())
@@ -105,7 +115,7 @@ class Physics:
         limits = self.scenario.robot
         max_speed, max_turn = limits.max_speed, limits.max_turn_rate
         rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
-        before = self.poses(robot_ids)     # also makes _handles the bodies' Chipmunk handles in robot_ids order
+        before = self.pose_rows(robot_ids)   # also makes _handles the bodies' Chipmunk handles in robot_ids order
         bodies = [self.bodies[r] for r in robot_ids]
         cos, sin = math.cos, math.sin
         sub_dt = dt / substeps
@@ -115,7 +125,7 @@ class Physics:
             set_velocity, set_spin = _chipmunk.cpBodySetVelocity, _chipmunk.cpBodySetAngularVelocity
             # Wheel speeds are set once a tick; contacts act at every substep.
             handles = self._handles
-            for handle, (v, w), heading in zip(handles, rows, before[:, 2].tolist()):
+            for handle, (v, w), (_, _, heading) in zip(handles, rows, before):
                 v, w = float(v), float(w)
                 if not -max_speed <= v <= max_speed:
                     v = _clamp(v, max_speed)
@@ -142,7 +152,7 @@ class Physics:
                     _chipmunk.cpBodySetAngle(handle, angle)
                 poses += (p.x, p.y, angle)
         else:
-            for body, (v, w), heading in zip(bodies, rows, before[:, 2].tolist()):
+            for body, (v, w), (_, _, heading) in zip(bodies, rows, before):
                 v, w = _clamp(float(v), max_speed), _clamp(float(w), max_turn)
                 linear.append(v)
                 body.velocity = (v * cos(heading), v * sin(heading))
@@ -152,9 +162,9 @@ class Physics:
             for body in bodies:
                 body.angle = math.remainder(body.angle, math.tau)
             poses = [v for body in bodies for v in (*body.position, body.angle)]
-        after = np.fromiter(poses, dtype=np.float64, count=len(poses)).reshape(len(bodies), 3)
-        after.flags.writeable = False
-        self._cached_poses = after        # same robots, same order: _cached_ids and _handles stay
-        shift = after[:, :2] - before[:, :2]
-        moved = np.hypot(shift[:, 0], shift[:, 1]).tolist()
+        self._cache(poses)        # same robots, same order: _cached_ids and _handles stay
+        after = self._cached_rows
+        # numpy's hypot, not math.hypot: the two differ in the last bit for some inputs
+        moved = np.hypot([a[0] - b[0] for a, b in zip(after, before)],
+                         [a[1] - b[1] for a, b in zip(after, before)]).tolist()
         return [abs(v) > _MIN_STALL_SPEED and m < _STALL_FRACTION * abs(v) * dt for v, m in zip(linear, moved)]

@@ -167,6 +167,16 @@ def robot_hits(heading, offset, distance, bearing, overlap, window, shifts, beam
                     _lower_by_hit(ranges, v, b, tr, ti, ox, oy, beams, body_half, overlap)
 
 
+@njit(**_KERNEL)
+def noisy_ranges(ranges, noise, noise_std, max_range, out):
+    """out (float32) = ranges + noise * noise_std, clipped to [0, max_range]: what `noise *= std; ranges += noise;
+    np.maximum(ranges, 0.0, out=ranges); np.minimum(ranges, max_range, out=out)` computes, in one call."""
+    n, count = ranges.shape
+    for v in range(n):
+        for b in range(count):
+            out[v, b] = _minimum(_maximum(ranges[v, b] + noise[v, b] * noise_std, 0.0), max_range)
+
+
 @njit(inline="always")
 def _ceil(value):
     return float(math.ceil(value))
@@ -240,16 +250,17 @@ def _cuts(wx, wy, sx, sy, tr, ti, hx, hy, reach):
 
 
 @njit(**_KERNEL)
-def pair_geometry(poses, beacons, extent, cs, unheading, offset, local, distance):
-    """Each robot's view of every robot and beacon: fills cs (N, 2) cos and sin of the headings, unheading (N,),
-    offset (N, columns) other minus robot (robots first, then the beacons, (K, 2)), local (2, N, columns) the
-    same offsets in the robot's frame, and distance (N, columns), inf from a robot to itself.
+def pair_geometry(poses, beacons, extent, xy, cs, unheading, offset, local, distance):
+    """Each robot's view of every robot and beacon: fills xy (N, 2) the centres, cs (N, 2) cos and sin of the
+    headings, unheading (N,), offset (N, columns) other minus robot (robots first, then the beacons, (K, 2)), local
+    (2, N, columns) the same offsets in the robot's frame, and distance (N, columns), inf from a robot to itself.
 
     Returns (the smallest distance between two robots, whether every centre is strictly inside the arena box).
     """
     n, columns = distance.shape
     width, height = extent[0], extent[1]
     for i in range(n):
+        xy[i, 0], xy[i, 1] = poses[i, 0], poses[i, 1]
         cs[i, 0], cs[i, 1] = math.cos(poses[i, 2]), math.sin(poses[i, 2])
         unheading[i] = complex(cs[i, 0], -cs[i, 1])
     nearest, inside = _INF, True

@@ -21,6 +21,7 @@ from world.protocol.scenario import Scenario
 
 _WALL_TOLERANCE = 0.05    # m: a beacon's own wall must not hide it
 CULL_MIN_ROBOTS = 48      # from this many robots on, only what is within sensor range is tested (same readings)
+_FLOAT64 = np.dtype(np.float64)
 _CULL_MARGIN = 1e-3       # m of slack on every "provably out of range" test, far above any rounding
 
 
@@ -79,16 +80,13 @@ class _Geometry:
         n = self.n = len(poses)
         layout = model._layout(n)
         # the model's scratch for this robot count: nothing of a tick's geometry outlives its sense()
-        xy, self.cs, self.unheading = layout.xy, layout.cs, layout.unheading
+        self.xy, self.cs, self.unheading = layout.xy, layout.cs, layout.unheading
         self.offset, self.distance, self.bearing = layout.offset, layout.distance, layout.bearing
-        xy[:] = poses[:, :2]
-        self.xy = xy
-        nearest, self.inside = model._kernels.pair_geometry(poses, model.beacon_positions, model._extent, self.cs,
-                                                            self.unheading, self.offset, layout.local,
+        self.position, self.heading = layout.position, layout.heading
+        nearest, self.inside = model._kernels.pair_geometry(poses, model.beacon_positions, model._extent, self.xy,
+                                                            self.cs, self.unheading, self.offset, layout.local,
                                                             self.distance)
         np.arctan2(layout.local[1], layout.local[0], out=self.bearing)   # in [-pi, pi]; -pi is reported as pi
-        self.position = xy.view(np.complex128).reshape(n)       # the same numbers as complex x + iy
-        self.heading = self.cs.view(np.complex128).reshape(n)
         # a centre inside another robot's circumcircle happens only when bodies overlap (never in the physics)
         self.overlap = n > 1 and nearest <= model.body_radius
 
@@ -125,6 +123,8 @@ class _Layout:
         # conjugates; per robot and column the world offset, its robot-frame x and y, distance and bearing), the
         # laser's ranges and noise, what the finders see
         self.xy, self.cs, self.unheading = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=np.complex128)
+        self.position = self.xy.view(np.complex128).reshape(n)   # the same numbers as complex x + iy
+        self.heading = self.cs.view(np.complex128).reshape(n)
         self.offset = np.empty((n, columns), dtype=np.complex128)
         self.local = np.empty((2, n, columns))
         self.distance, self.bearing = np.empty((n, columns)), np.empty((n, columns))
@@ -238,7 +238,9 @@ class SensorModel:
         With laser=False only the colour blobs are computed (laser and beacons are None): the laser and the
         beacon finder it drives run slower than the camera.
         """
-        poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)
+        if not (poses.__class__ is np.ndarray and poses.dtype is _FLOAT64 and poses.shape[-1:] == (3,)
+                and poses.strides == (24, 8)):
+            poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)   # (the world's always are)
         geometry = _Geometry(self, poses)
         ranges = self._laser(geometry, rng) if laser else None
         beacons, blobs = self._sightings(geometry, laser)
@@ -256,12 +258,13 @@ class SensorModel:
         if n > 1:
             self._kernels.robot_hits(g.heading, g.offset, g.distance, g.bearing, g.overlap, self._window,
                                      self.window_shifts, self.beam_directions, self._body_half, ranges)
+        scan = np.empty(ranges.shape, dtype=np.float32)
         if self._noise_std > 0.0:   # what rng.normal(0.0, std, shape) draws, bit for bit, without allocating
             noise = rng.standard_normal(out=layout.noise)
-            noise *= self._noise_std
-            ranges += noise
-            np.maximum(ranges, 0.0, out=ranges)     # np.clip(ranges, 0, max_range), then float32, in two calls
-        return np.minimum(ranges, self._max_range, out=np.empty(ranges.shape, dtype=np.float32))
+            # added and clipped to [0, max_range] in the kernel: four ufunc calls cost more than the arithmetic
+            self._kernels.noisy_ranges(ranges, noise, self._noise_std, self._max_range, scan)
+            return scan
+        return np.minimum(ranges, self._max_range, out=scan)
 
     # -- beacon finder and colour blobs -------------------------------------------------------------
 

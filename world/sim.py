@@ -49,7 +49,8 @@ class World:
         self.arrivals: dict[str, Arrival] = {}   # reached during the last step, reported in the next observation
         self.dt_ns = int(round(scenario.clock.dt * 1e9))
         self._laser_every = round(1.0 / (scenario.laser.rate_hz * scenario.clock.dt))
-        self._last_scan: tuple[list[str], object] | None = None   # (robot ids, SensorFrame) of the last laser
+        # the last laser update: (robot ids, its SensorFrame, its laser rows, one read-only array per robot)
+        self._last_scan: tuple[list[str], SensorFrame, list[np.ndarray]] | None = None
 
     @property
     def stamp_ns(self) -> int:
@@ -115,7 +116,7 @@ class World:
         clock = self.scenario.clock
         stalled = self.physics.step(ids, velocities, clock.dt, clock.physics_substeps)
         self.tick += 1
-        poses = self.physics.poses(ids).tolist()
+        poses = self.physics.pose_rows(ids)
         self.arrivals = {}
         events = []
         check = self.referee.check
@@ -133,11 +134,10 @@ class World:
         ids = self.robot_ids
         if not ids:
             return {}
-        poses = self.physics.poses(ids)
-        frame = self._sense(ids, poses)
-        odometry = self._odometry_poses(poses)
+        frame, ranges = self._sense(ids, self.physics.poses(ids))
+        odometry = self._odometry_poses(self.physics.pose_rows(ids))
         tick, stamp_ns, carrying, arrivals = self.tick, self.stamp_ns, self.referee.carrying, self.arrivals
-        ranges, beacons, blobs, stalled = frame.laser_ranges, frame.beacons, frame.blobs, self.stalled
+        beacons, blobs, stalled = frame.beacons, frame.blobs, self.stalled
         observations = {}
         for row, robot_id in enumerate(ids):
             arrival = arrivals.get(robot_id)
@@ -148,21 +148,23 @@ class World:
                 stalled[robot_id], carrying[robot_id], arrival, final)
         return observations
 
-    def _sense(self, ids: list[str], poses: np.ndarray) -> SensorFrame:
-        """The camera every tick; the laser (and the beacon finder it drives) at its own, slower rate.
+    def _sense(self, ids: list[str], poses: np.ndarray) -> tuple[SensorFrame, list[np.ndarray]]:
+        """The camera every tick; the laser (and the beacon finder it drives) at its own, slower rate. Returns the
+        frame and its laser rows.
 
-        Between laser updates a robot gets its last scan again, as from the real 5 Hz SICK.
+        Between laser updates a robot gets its last scan again, as from the real 5 Hz SICK: the same row object.
         """
         laser_due = self._last_scan is None or self._last_scan[0] != ids or self.tick % self._laser_every == 0
         frame = self.sensors.sense(poses, self.rng, laser=laser_due)
         if laser_due:
             frame.laser_ranges.flags.writeable = False   # as a decoded observation's: agents share these rows
-            self._last_scan = (list(ids), frame)
-            return frame
-        last = self._last_scan[1]
-        return SensorFrame(last.laser_ranges, last.beacons, frame.blobs)
+            rows = list(frame.laser_ranges)   # one view per robot, made once per scan
+            self._last_scan = (list(ids), frame, rows)
+            return frame, rows
+        _, last, rows = self._last_scan
+        return SensorFrame(last.laser_ranges, last.beacons, frame.blobs), rows
 
-    def _odometry_poses(self, poses: np.ndarray) -> list[tuple[float, float, float]]:
+    def _odometry_poses(self, poses: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
         """Noisy (x, y, heading) per robot. One draw of standard normals serves the x, y noise of every robot and
         then the heading noise of every robot: the same numbers, in the same order, as two normal() calls."""
         noise = self.scenario.odometry
@@ -170,12 +172,11 @@ class World:
         z = self.rng.standard_normal(3 * n).tolist()
         std, heading_std = noise.noise_std, noise.heading_noise_std
         return [(x + z[2 * row] * std, y + z[2 * row + 1] * std, theta + z[2 * n + row] * heading_std)
-                for row, (x, y, theta) in enumerate(poses.tolist())]
+                for row, (x, y, theta) in enumerate(poses)]
 
     def state(self) -> wire.WorldState:
-        poses = self.physics.poses(self.robot_ids)
         return wire.WorldState(
             stamp_ns=self.stamp_ns, tick=self.tick, robot_ids=tuple(self.robot_ids),
-            poses=tuple(tuple(p) for p in poses.tolist()),
+            poses=tuple(self.physics.pose_rows(self.robot_ids)),
             carrying=tuple(self.referee.carrying[r] for r in self.robot_ids),
             targets=tuple(self.targets[r] for r in self.robot_ids), values=self.values)

@@ -286,3 +286,20 @@ def test_noise_has_the_configured_spread():
     noisy = SensorModel(replace(NO_NOISE, laser=Scenario().laser)).sense(poses, np.random.default_rng(5)).laser_ranges
     residual = (noisy - clean)[clean < 7.9]
     assert 0.007 < residual.std() < 0.013
+
+
+def test_the_noise_kernel_is_the_numpy_expressions_to_the_bit():
+    """noisy_ranges replaced `noise *= std; ranges += noise; maximum; minimum into float32`: same bits, clipping
+    at both ends included."""
+    from world import sensor_kernels
+
+    rng = np.random.default_rng(5)
+    ranges = rng.uniform(-0.5, 9.0, (7, 181))
+    noise = rng.standard_normal((7, 181))
+    got = np.empty(ranges.shape, dtype=np.float32)
+    sensor_kernels.noisy_ranges(ranges, noise, 0.3, 8.0, got)
+    want = ranges + noise * 0.3
+    np.maximum(want, 0.0, out=want)
+    want = np.minimum(want, 8.0, out=np.empty(ranges.shape, dtype=np.float32))
+    assert got.tobytes() == want.tobytes()
+    assert got.min() == 0.0 and got.max() == np.float32(8.0)   # both clips were exercised

@@ -39,3 +39,26 @@ def test_robots_beyond_the_start_poses_are_placed_clear_of_walls_blocks_and_each
 ])
 def test_clear_of_walls(x, y, clear):
     assert clear_of_walls(PAPER.arena.walls, x, y, 0.4) is clear
+
+
+def test_pose_rows_are_the_pose_array_as_python_floats_through_steps_removals_and_joins():
+    world = World(PAPER, seed=4)
+    for i in range(5):
+        world.add_robot(wire.robot_id_of(i))
+
+    def check():
+        rows = world.physics.pose_rows(world.robot_ids)
+        assert rows == [tuple(row) for row in world.physics.poses(world.robot_ids).tolist()]
+        assert all(type(v) is float for row in rows for v in row)
+
+    commands = {rid: wire.Command(0, 0, rid, 0.3, 0.5, -1, "test") for rid in world.robot_ids}
+    for tick in range(30):
+        world.step(commands)
+        check()
+        if tick == 10:
+            world.remove_robot("r1", "test")
+            check()
+        if tick == 20:
+            world.add_robot("r7")
+            check()
+    assert world.robot_ids == ["r0", "r2", "r3", "r4", "r7"]

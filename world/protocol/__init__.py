@@ -442,11 +442,11 @@ def _make_encoder(cls: type):
     for name in arrays:
         lines += [f"    {name} = msg.{name}",
                   f"    if isinstance({name}, _ndarray):",
-                  f"        {name} = {name}.astype('<f4', copy=False).tobytes()"]
+                  f"        {name} = ({name} if {name}.dtype is _f4 else {name}.astype(_f4)).tobytes()"]
     items = [f"'v': {PROTOCOL_VERSION!r}", f"'type': {cls.__name__!r}"]
     items += [f"{name!r}: {name if name in arrays else 'msg.' + name}" for name in names]
     lines.append(f"    return _pack({{{', '.join(items)}}})")
-    namespace = {"_pack": _pack, "_ndarray": np.ndarray}
+    namespace = {"_pack": _pack, "_ndarray": np.ndarray, "_f4": np.dtype("<f4")}
     exec("\n".join(lines), namespace)   # names are the class's own field identifiers
     return namespace[f"encode_{cls.__name__}"]
 
