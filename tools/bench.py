@@ -29,6 +29,7 @@ DEFAULT_INPROC = (6, 100, 500)
 DEFAULT_ZENOH = (6, 12, 24, 48)
 QUICK_INPROC = (6, 100)
 QUICK_ZENOH = (6, 12)
+DEFAULT_REPEATS = 3         # Zenoh runs and floors, alternately: one floor run moves by up to 20% from the next
 _PROCESS_WAIT_SECONDS = 120.0   # for the slowest agent process to start on a loaded machine
 
 
@@ -43,6 +44,7 @@ class BenchPlan:
     sim_seconds: float = 300.0
     recorder: bool = True
     seed: int = 0
+    repeats: int = DEFAULT_REPEATS   # of each Zenoh lockstep run and its floor
 
 
 # ---------------------------------------------------------------- the arena for many robots
@@ -102,6 +104,17 @@ def speed_record(transport: str, robots: int, ticks: int, wall: float, scenario:
     return {"measure": "lockstep", "transport": transport, "robots": robots, "scenario": scenario.name,
             "ticks": ticks, "wall_seconds": round(wall, 3), "ticks_per_s": round(rate, 1),
             "realtime_factor": round(rate * scenario.clock.dt, 2), **extra}
+
+
+def median_run(runs: list[dict]) -> dict:
+    """The run of median speed (the lower middle one of an even count), with every run's ticks/s and its spread
+    ((fastest - slowest) / 2 over the median) added."""
+    ordered = sorted(runs, key=lambda r: r["ticks_per_s"])
+    middle = dict(ordered[(len(ordered) - 1) // 2])
+    rates = [r["ticks_per_s"] for r in runs]
+    middle["runs_ticks_per_s"] = rates
+    middle["spread"] = round((max(rates) - min(rates)) / 2 / middle["ticks_per_s"], 3)
+    return middle
 
 
 def add_floor_fractions(records: list[dict]) -> None:
@@ -398,13 +411,17 @@ def run_benchmark(plan: BenchPlan, say=lambda text: None) -> list[dict]:
         workdir = Path(tmp)
         for robots in plan.zenoh:
             seconds = sim_seconds_for(robots, plan.sim_seconds)
-            say(f"Zenoh lockstep, world and {robots} agent processes, {seconds:g} simulated s ...")
-            records.append(bench_zenoh(robots, seconds, workdir, plan.seed))
-            say(_progress_line(records[-1]))
-            ticks = records[-1]["ticks"]
-            say(f"bare Zenoh floor, {robots} agent processes, {ticks} ticks ...")
-            records.append(floor_record(bench_floor(robots, ticks, workdir)[0]))
-            say(_progress_line(records[-1]))
+            runs, floors = [], []
+            for repeat in range(plan.repeats):   # alternately, so that both see the same moods of the machine
+                of = f" ({repeat + 1} of {plan.repeats})" if plan.repeats > 1 else ""
+                say(f"Zenoh lockstep, world and {robots} agent processes, {seconds:g} simulated s{of} ...")
+                runs.append(bench_zenoh(robots, seconds, workdir, plan.seed))
+                say(_progress_line(runs[-1]))
+                ticks = runs[-1]["ticks"]
+                say(f"bare Zenoh floor, {robots} agent processes, {ticks} ticks{of} ...")
+                floors.append(floor_record(bench_floor(robots, ticks, workdir)[0]))
+                say(_progress_line(floors[-1]))
+            records += [median_run(runs), median_run(floors)]
         if plan.recorder and plan.zenoh:
             records.append(_bench_recorder(records, min(plan.zenoh), workdir, say))
     add_floor_fractions(records)
@@ -428,24 +445,28 @@ def _progress_line(record: dict) -> str:
 
 # ---------------------------------------------------------------- output
 def format_table(records: list[dict]) -> str:
-    header = (f"{'transport':<12}{'robots':>7}{'ticks':>8}{'wall s':>9}{'ticks/s':>10}{'x real time':>13}"
-              f"{'of floor':>10}{'agent MB':>10}{'anon MB':>9}  scenario")
+    header = (f"{'transport':<12}{'robots':>7}{'ticks':>8}{'wall s':>9}{'ticks/s':>10}{'spread':>8}"
+              f"{'x real time':>13}{'of floor':>10}{'agent MB':>10}{'anon MB':>9}  scenario")
     lines = [header]
     for r in (r for r in records if r["measure"] == "lockstep"):
         fraction = f"{r['floor_fraction']:.0%}" if "floor_fraction" in r else ""
         rss = f"{r['agent_peak_rss_mb']:.0f}" if "agent_peak_rss_mb" in r else ""
         anon = f"{r['agent_rss_split_mb']['anon']:.0f}" if "agent_rss_split_mb" in r else ""
+        spread = f"±{r['spread']:.0%}" if len(r.get("runs_ticks_per_s", ())) > 1 else ""
         lines.append(f"{r['transport']:<12}{r['robots']:>7}{r['ticks']:>8}{r['wall_seconds']:>9.2f}"
-                     f"{r['ticks_per_s']:>10.0f}{r['realtime_factor']:>13.1f}{fraction:>10}{rss:>10}{anon:>9}  "
-                     f"{r['scenario']}")
+                     f"{r['ticks_per_s']:>10.0f}{spread:>8}{r['realtime_factor']:>13.1f}{fraction:>10}{rss:>10}"
+                     f"{anon:>9}  {r['scenario']}")
     for r in (r for r in records if r["measure"] == "recorder"):
         slowed = (f", the floor at {r['fraction_of_unrecorded']:.0%} of its speed unrecorded"
                   if "fraction_of_unrecorded" in r else "")
         lines.append(f"recorder: {r['messages']} of {r['expected_messages']} messages of a {r['robots']}-robot "
                      f"floor run kept ({r['lost']} lost) at {r['messages_per_s']} msg/s{slowed}; its file "
                      f"closed {r['drain_seconds']:.2f} s after the run (an idle recorder takes about 0.6 s to stop)")
-    lines.append("(10 Hz control. of floor: ticks/s over those of the bare Zenoh lockstep floor for the same robot "
-                 "count. agent MB: peak resident memory (VmHWM) of agent process r0; anon MB: its own, unshared part "
+    runs = max((len(r.get("runs_ticks_per_s", ())) for r in records), default=0)
+    repeated = (f"Zenoh rows: the median of {runs} runs, each run followed by its floor run; spread: half the "
+                "range of the runs over the median. " if runs > 1 else "")
+    lines.append(f"(10 Hz control. {repeated}of floor: ticks/s over those of the bare Zenoh lockstep floor for the "
+                 "same robot count. agent MB: peak resident memory (VmHWM) of agent process r0; anon MB: its own, unshared part "
                  "at the end (the rest is libraries and, once a message over 3 KB arrived, Zenoh's shared-memory "
                  "pool). Scenarios bench-*: the paper's world tiled, 12 robots a tile.)")
     return "\n".join(lines)
@@ -494,7 +515,7 @@ def robot_counts(text: str) -> tuple[int, ...]:
 
 
 def add_arguments(parser) -> None:
-    from tools.cli import positive_float
+    from tools.cli import positive_float, positive_int
 
     parser.add_argument("--json", action="store_true", help="one JSON record per configuration instead of the table")
     parser.add_argument("--png", type=Path, metavar="FILE", help="also draw the scaling curves into this PNG")
@@ -512,6 +533,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help=f"a small run: in-process {','.join(map(str, QUICK_INPROC))}, Zenoh "
                              f"{','.join(map(str, QUICK_ZENOH))}, {QUICK_SIM_SECONDS:g} simulated s")
+    parser.add_argument("--repeats", type=positive_int, metavar="N",
+                        help="runs of each Zenoh configuration and of its floor, alternately; the table gives "
+                             f"the median (default: {DEFAULT_REPEATS}, with --quick 1)")
     parser.add_argument("--no-recorder", action="store_true", help="skip the recorder throughput run")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
 
@@ -521,7 +545,8 @@ def plan_from_args(args) -> BenchPlan:
     inproc = args.robots or args.inproc_robots or (QUICK_INPROC if quick else DEFAULT_INPROC)
     zenoh = args.robots or args.zenoh_robots or (QUICK_ZENOH if quick else DEFAULT_ZENOH)
     seconds = args.sim_seconds or (QUICK_SIM_SECONDS if quick else BenchPlan.sim_seconds)
-    return BenchPlan(tuple(inproc), tuple(zenoh), seconds, not args.no_recorder, args.seed)
+    repeats = args.repeats or (1 if quick else DEFAULT_REPEATS)
+    return BenchPlan(tuple(inproc), tuple(zenoh), seconds, not args.no_recorder, args.seed, repeats)
 
 
 def main(args) -> int:

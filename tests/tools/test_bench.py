@@ -21,7 +21,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 @pytest.mark.integration
 def test_a_tiny_benchmark_gives_one_well_formed_record_per_configuration(tmp_path):
     png = tmp_path / "scaling.png"
-    result = vchain("bench", "--json", "--robots", "2", "--sim-seconds", "3", "--png", str(png), timeout=180.0)
+    result = vchain("bench", "--json", "--robots", "2", "--sim-seconds", "3", "--repeats", "2", "--png", str(png),
+                    timeout=180.0)
     assert result.returncode == 0, result.stderr[-3000:]
     records = [json.loads(line) for line in result.stdout.splitlines()]
     by_config = {(r["measure"], r["transport"]): r for r in records}
@@ -39,6 +40,7 @@ def test_a_tiny_benchmark_gives_one_well_formed_record_per_configuration(tmp_pat
     assert zenoh["floor_fraction"] == pytest.approx(zenoh["ticks_per_s"] / floor["ticks_per_s"], abs=0.002)
     assert "floor_fraction" not in by_config[("lockstep", "inproc")]
     for r in (zenoh, floor):
+        assert len(r["runs_ticks_per_s"]) == 2 and min(r["runs_ticks_per_s"]) == r["ticks_per_s"]
         assert 10 < r["agent_peak_rss_mb"] < 1000
         assert 0 < sum(r["agent_rss_split_mb"].values()) <= r["agent_peak_rss_mb"] + 0.1
     assert floor["obs_bytes"] > 181 * 4     # a real observation: at least the float32 laser ranges
@@ -49,6 +51,7 @@ def test_a_tiny_benchmark_gives_one_well_formed_record_per_configuration(tmp_pat
     assert recorder["messages_per_s"] > 0 and recorder["drain_seconds"] >= 0 and recorder["fraction_of_unrecorded"] > 0
     assert png.read_bytes().startswith(PNG_MAGIC)
     assert "bench: in-process, 2 robots" in result.stderr and "bench: bare Zenoh floor" in result.stderr
+    assert "(2 of 2)" in result.stderr
 
 
 @pytest.mark.parametrize("robots", [24, 48, 100, 500])
@@ -101,6 +104,16 @@ def test_floor_fractions_pair_each_zenoh_figure_with_the_floor_of_its_own_robot_
     assert [r.get("floor_fraction") for r in records] == [None, 0.5, None, None, None]
 
 
+def test_the_median_run_is_the_middle_one_and_carries_every_run_and_the_spread():
+    runs = [{"ticks_per_s": rate, "wall_seconds": 3000 / rate} for rate in (1500.0, 1200.0, 1350.0)]
+    middle = bench.median_run(runs)
+    assert middle["ticks_per_s"] == 1350.0 and middle["wall_seconds"] == 3000 / 1350.0
+    assert middle["runs_ticks_per_s"] == [1500.0, 1200.0, 1350.0] and middle["spread"] == round(150 / 1350, 3)
+    assert bench.median_run(runs[:2])["ticks_per_s"] == 1200.0   # even count: the lower middle
+    assert bench.median_run(runs[:1])["spread"] == 0.0
+    assert "runs_ticks_per_s" not in runs[0]   # the runs themselves are left alone
+
+
 def test_the_recorder_record_counts_every_missing_message_as_lost():
     floor = {"robots": 1, "ticks": 10, "wall_seconds": 0.5, "started": 100.0, "finished": 100.5}
     expected = {"ns/robot/r0/obs": 10, "ns/robot/r0/cmd": 10, "ns/world/event/run": 1}
@@ -125,7 +138,7 @@ def test_the_floor_agent_keeps_the_real_agents_lease():
 
 
 @pytest.mark.parametrize("args, word", [(["--robots", "0"], "--robots"), (["--zenoh-robots", "6,x"], "--zenoh-robots"),
-                                        (["--sim-seconds", "-1"], "--sim-seconds"),
+                                        (["--sim-seconds", "-1"], "--sim-seconds"), (["--repeats", "0"], "--repeats"),
                                         (["--png", "/no/such/dir/x.png"], "--png")])
 def test_bad_bench_options_get_one_line_and_status_2(args, word, capsys):
     from tools.cli import main
