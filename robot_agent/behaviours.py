@@ -56,7 +56,6 @@ class Laser:
         self.left = np.flatnonzero(side & (self.angles > 0))
         # each of these is one run of indices: a slice reads the same beams, cheaper than fancy indexing
         self._front, self._right, self._left = (self._run(self.front), self._run(self.right), self._run(self.left))
-        self._front_is_run = isinstance(self._front, slice)
         self._last_scan: np.ndarray | None = None     # the read-only scan whose clearance is _last_clearance
         self._last_clearance = math.inf
 
@@ -77,7 +76,7 @@ class Laser:
         scan = memoryview(laser_ranges)
         # min() over the buffer gives np.minimum.reduce's float without a ufunc call: in an agent process, whose
         # caches the other processes keep emptying, one such call costs microseconds (docs/performance.md)
-        if self._front_is_run:
+        if self._front.__class__ is slice:
             clearance = min(scan[self._front])
         else:
             clearance = float(np.minimum.reduce(laser_ranges[self._front]))

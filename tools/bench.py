@@ -466,9 +466,9 @@ def format_table(records: list[dict]) -> str:
     repeated = (f"Zenoh rows: the median of {runs} runs, each run followed by its floor run; spread: half the "
                 "range of the runs over the median. " if runs > 1 else "")
     lines.append(f"(10 Hz control. {repeated}of floor: ticks/s over those of the bare Zenoh lockstep floor for the "
-                 "same robot count. agent MB: peak resident memory (VmHWM) of agent process r0; anon MB: its own, unshared part "
-                 "at the end (the rest is libraries and, once a message over 3 KB arrived, Zenoh's shared-memory "
-                 "pool). Scenarios bench-*: the paper's world tiled, 12 robots a tile.)")
+                 "same robot count. agent MB: peak resident memory (VmHWM) of agent process r0; anon MB: its own, "
+                 "unshared part at the end (the rest is libraries and, once a message over 3 KB arrived, Zenoh's "
+                 "shared-memory pool). Scenarios bench-*: the paper's world tiled, 12 robots a tile.)")
     return "\n".join(lines)
 
 

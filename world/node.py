@@ -43,8 +43,9 @@ class Inbox:
     In lockstep, commands are applied in Zenoh's callback, and the callback that brings the last command of a
     tick also steps the world and publishes the next tick: no hand-over to a thread of ours on the lockstep's
     critical path (zenoh-python itself runs callbacks on a Python thread it feeds from its network thread;
-    running them on the network thread was slower, docs/performance.md). Everything else (joins, leaves, value changes, the recorder) is queued for the world's own
-    thread. The lock also keeps what is published in the order the loop emitted it.
+    running them on the network thread was slower, docs/performance.md). Everything else (joins, leaves, value
+    changes, the recorder) is queued for the world's own thread. The lock also keeps what is published in the order
+    the loop emitted it.
     """
 
     def __init__(self, loop: LockstepLoop, keys: wire.Keys, circuits: int, publishers: "Publishers"):

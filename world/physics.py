@@ -116,7 +116,6 @@ class Physics:
         max_speed, max_turn = limits.max_speed, limits.max_turn_rate
         rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
         before = self.pose_rows(robot_ids)   # also makes _handles the bodies' Chipmunk handles in robot_ids order
-        bodies = [self.bodies[r] for r in robot_ids]
         cos, sin = math.cos, math.sin
         sub_dt = dt / substeps
         space = self.space
@@ -152,6 +151,7 @@ class Physics:
                     _chipmunk.cpBodySetAngle(handle, angle)
                 poses += (p.x, p.y, angle)
         else:
+            bodies = [self.bodies[r] for r in robot_ids]
             for body, (v, w), (_, _, heading) in zip(bodies, rows, before):
                 v, w = _clamp(float(v), max_speed), _clamp(float(w), max_turn)
                 linear.append(v)

@@ -9,7 +9,7 @@ from world import protocol as wire
 from world.physics import Physics
 from world.referee import Arrival, Referee
 from world.protocol.scenario import Scenario
-from world.sensors import SensorFrame, SensorModel, axis_rectangles
+from world.sensors import SensorModel, axis_rectangles
 
 _START_CLEARANCE = 0.7   # m between robot centres for a start pose to count as free
 _WALL_CLEARANCE = 0.4    # m from a robot centre to any wall: more than half the body's diagonal (0.29 m)
@@ -49,8 +49,8 @@ class World:
         self.arrivals: dict[str, Arrival] = {}   # reached during the last step, reported in the next observation
         self.dt_ns = int(round(scenario.clock.dt * 1e9))
         self._laser_every = round(1.0 / (scenario.laser.rate_hz * scenario.clock.dt))
-        # the last laser update: (robot ids, its SensorFrame, its laser rows, one read-only array per robot)
-        self._last_scan: tuple[list[str], SensorFrame, list[np.ndarray]] | None = None
+        # the last laser update: robot ids, laser rows (one read-only array per robot), beacon readings
+        self._last_scan: tuple[list[str], list[np.ndarray], list] | None = None
 
     @property
     def stamp_ns(self) -> int:
@@ -134,10 +134,10 @@ class World:
         ids = self.robot_ids
         if not ids:
             return {}
-        frame, ranges = self._sense(ids, self.physics.poses(ids))
+        ranges, beacons, blobs = self._sense(ids, self.physics.poses(ids))
         odometry = self._odometry_poses(self.physics.pose_rows(ids))
         tick, stamp_ns, carrying, arrivals = self.tick, self.stamp_ns, self.referee.carrying, self.arrivals
-        beacons, blobs, stalled = frame.beacons, frame.blobs, self.stalled
+        stalled = self.stalled
         observations = {}
         for row, robot_id in enumerate(ids):
             arrival = arrivals.get(robot_id)
@@ -148,9 +148,9 @@ class World:
                 stalled[robot_id], carrying[robot_id], arrival, final)
         return observations
 
-    def _sense(self, ids: list[str], poses: np.ndarray) -> tuple[SensorFrame, list[np.ndarray]]:
-        """The camera every tick; the laser (and the beacon finder it drives) at its own, slower rate. Returns the
-        frame and its laser rows.
+    def _sense(self, ids: list[str], poses: np.ndarray) -> tuple[list[np.ndarray], list, list]:
+        """Laser rows, beacons and blobs per robot: the camera every tick; the laser (and the beacon finder it
+        drives) at its own, slower rate.
 
         Between laser updates a robot gets its last scan again, as from the real 5 Hz SICK: the same row object.
         """
@@ -159,10 +159,9 @@ class World:
         if laser_due:
             frame.laser_ranges.flags.writeable = False   # as a decoded observation's: agents share these rows
             rows = list(frame.laser_ranges)   # one view per robot, made once per scan
-            self._last_scan = (list(ids), frame, rows)
-            return frame, rows
-        _, last, rows = self._last_scan
-        return SensorFrame(last.laser_ranges, last.beacons, frame.blobs), rows
+            self._last_scan = (list(ids), rows, frame.beacons)
+        _, rows, beacons = self._last_scan
+        return rows, beacons, frame.blobs
 
     def _odometry_poses(self, poses: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
         """Noisy (x, y, heading) per robot. One draw of standard normals serves the x, y noise of every robot and

@@ -35,6 +35,6 @@ def test_front_clearance_is_the_smallest_front_range_and_is_kept_only_for_read_o
         assert laser.front_clearance(frozen) == float(dtype(0.05))
         assert laser._last_scan is frozen
     sparse = Laser(181, 180.0, 30.0)
-    sparse._front, sparse._front_is_run = sparse.front, False   # a fan that is not one run of beams
+    sparse._front = sparse.front   # a fan that is not one run of beams
     scan = rng.uniform(0.1, 8.0, 181).astype(np.float32)
     assert sparse.front_clearance(scan) == laser.front_clearance(scan)

@@ -413,6 +413,7 @@ def _wire_value(value: Any) -> Any:
 # objects, and hand anything they are not sure of to the general path, so its answers and errors stay the rule.
 
 _packers = threading.local()
+_FLOAT32_LE = np.dtype("<f4")   # the laser's wire type
 
 
 def _pack(body: dict) -> bytes:
@@ -446,7 +447,7 @@ def _make_encoder(cls: type):
     items = [f"'v': {PROTOCOL_VERSION!r}", f"'type': {cls.__name__!r}"]
     items += [f"{name!r}: {name if name in arrays else 'msg.' + name}" for name in names]
     lines.append(f"    return _pack({{{', '.join(items)}}})")
-    namespace = {"_pack": _pack, "_ndarray": np.ndarray, "_f4": np.dtype("<f4")}
+    namespace = {"_pack": _pack, "_ndarray": np.ndarray, "_f4": _FLOAT32_LE}
     exec("\n".join(lines), namespace)   # names are the class's own field identifiers
     return namespace[f"encode_{cls.__name__}"]
 
@@ -616,7 +617,7 @@ def _fast_observation(body: dict) -> Observation | None:
     return msg
 
 
-_frombuffer, _isfinite_array, _FLOAT32_LE = np.frombuffer, np.isfinite, np.dtype("<f4")
+_frombuffer, _isfinite_array = np.frombuffer, np.isfinite
 _object_new, _object_setattr = object.__new__, object.__setattr__
 
 
