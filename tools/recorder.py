@@ -82,7 +82,7 @@ def _type_schema(annotation: Any) -> dict:
 
 def json_schema(message_cls: type) -> dict:
     """The JSON Schema of a protocol message as it is on the wire: its fields plus the 'v' and 'type' tags."""
-    hints = typing.get_type_hints(message_cls, vars(protocol))
+    hints = typing.get_type_hints(message_cls)
     properties = {"v": {"const": protocol.PROTOCOL_VERSION, "description": "protocol version"},
                   "type": {"const": message_cls.__name__, "description": "message type"}}
     for field in fields(message_cls):

@@ -20,7 +20,9 @@ def test_the_agent_process_never_imports_the_simulation():
     loaded = imported_modules("robot_agent.node", "robot_agent.agent", "robot_agent.behaviours",
                               "robot_agent.policies")
     assert not [m for m in WORLD_INTERNALS if m in loaded]
-    assert {m for m in loaded if m.startswith("world")} == {"world", "world.protocol", "world.protocol.scenario"}
+    assert "world.protocol.scenario" in loaded
+    world_modules = {m for m in loaded if m.startswith("world") and not m.startswith("world.protocol.")}
+    assert world_modules == {"world", "world.protocol"}
 
 
 def test_the_check_can_see_the_simulation_when_it_is_imported():

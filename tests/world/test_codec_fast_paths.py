@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from world import protocol as wire
-from world.protocol import Command, Observation, ProtocolError
+from world.protocol import Command, Observation, ProtocolError, codec
 
 LASER = np.linspace(0.05, 8.0, 181, dtype=np.float32)
 
@@ -24,11 +24,11 @@ COMMAND = Command(tick=12, stamp_ns=1_200_000_000, robot_id="r2", linear=0.4, an
 
 
 def general_decode(payload, expected=None):
-    fast, wire._FAST_DECODERS = wire._FAST_DECODERS, {}
+    fast, codec._FAST_DECODERS = codec._FAST_DECODERS, {}
     try:
         return wire.decode(payload, expected)
     finally:
-        wire._FAST_DECODERS = fast
+        codec._FAST_DECODERS = fast
 
 
 def outcome(decoder, payload, expected=None):
@@ -166,12 +166,12 @@ def test_fast_encode_matches_general_encode(cls, field, value):
         except TypeError as exc:
             return "TypeError", str(exc)
 
-    assert run(wire.encode) == run(lambda m: wire._encode_general(m, cls))
+    assert run(wire.encode) == run(lambda m: codec._encode_general(m, cls))
 
 
 @pytest.mark.parametrize("msg", [OBSERVATION, COMMAND], ids=["observation", "command"])
 def test_fast_encode_matches_general_encode_for_samples(msg):
-    assert wire.encode(msg) == wire._encode_general(msg, type(msg))
+    assert wire.encode(msg) == codec._encode_general(msg, type(msg))
     assert wire.encode(msg) == msgpack.packb(
         {"v": 1, "type": type(msg).__name__,
          **{k: (v.astype("<f4").tobytes() if isinstance(v, np.ndarray) else v) for k, v in vars(msg).items()}},
@@ -184,4 +184,4 @@ def test_fast_encode_matches_general_encode_for_samples(msg):
                                              carrying=False, arrival=None, final=True)],
                          ids=["observation", "command", "bare observation"])
 def test_well_formed_messages_take_the_fast_path(msg):
-    assert wire._FAST_DECODERS[type(msg).__name__][1](body_of(msg)) is not None
+    assert codec._FAST_DECODERS[type(msg).__name__][1](body_of(msg)) is not None
