@@ -16,9 +16,9 @@ import zenoh
 
 from robot_agent.agent import Agent, actions_of, make_policy
 from robot_agent.policies import load_qtable, save_qtable
-from tools.session import open_session, session_config
 from world import protocol as wire
 from world.protocol.scenario import Scenario, from_dict
+from world.protocol.session import open_session, session_config
 
 log = logging.getLogger("vchain.agent")
 

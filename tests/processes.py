@@ -10,8 +10,8 @@ import uuid
 
 import pytest
 
-from tools.session import free_port, open_session, session_config
 from world import protocol as wire
+from world.protocol.session import free_port, open_session, session_config
 
 PYTHON = sys.executable
 

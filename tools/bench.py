@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
 
-from tools.session import free_port, open_session, session_config
+from world.protocol.session import free_port, open_session, session_config
 from world import protocol as wire
 from world.protocol.scenario import Arena, Pose, Scenario
 

@@ -95,7 +95,7 @@ def endpoint(text: str) -> str:
 
 def zenoh_config_file(text: str) -> Path:
     """A Zenoh json5 config file that loads (checked at parse time, so a bad one is a usage error)."""
-    from tools.session import ConfigFileError, load_config_file
+    from world.protocol.session import ConfigFileError, load_config_file
 
     if "{id}" not in text:   # a per-robot path is checked once expanded, by the agent
         try:
@@ -276,7 +276,7 @@ def load_scenario(args):
 
 def cmd_world(args) -> int:
     from world import node
-    from tools.session import resolve_endpoints, tcp_port_in_use
+    from world.protocol.session import resolve_endpoints, tcp_port_in_use
 
     scenario = load_scenario(args)
     listen = tuple(resolve_endpoints(args.listen, args.zenoh_config, "listen", "router"))
@@ -298,7 +298,7 @@ def cmd_world(args) -> int:
 def cmd_agent(args) -> int:
     from robot_agent import node
     from robot_agent.policies import QTableError
-    from tools.session import ConfigFileError, load_config_file, per_robot_config, resolve_endpoints
+    from world.protocol.session import ConfigFileError, load_config_file, per_robot_config, resolve_endpoints
 
     zenoh_config = per_robot_config(args.zenoh_config, args.id)
     if zenoh_config is not None:
@@ -331,7 +331,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_set_values(args) -> int:
-    from tools.session import open_session, resolve_endpoints, session_config
+    from world.protocol.session import open_session, resolve_endpoints, session_config
 
     keys = wire.Keys(args.namespace)
     connect = resolve_endpoints(args.connect, args.zenoh_config, "connect", "client")
@@ -372,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from tools import spawn
-    from tools.session import SessionError
+    from world.protocol.session import SessionError
 
     from tools import bench
     from tools import experiments

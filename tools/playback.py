@@ -431,7 +431,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def cmd_play(args) -> int:
     from tools.cli import UsageError
-    from tools.session import SessionError, file_endpoints, open_session, session_config, tcp_port_in_use
+    from world.protocol.session import SessionError, file_endpoints, open_session, session_config, tcp_port_in_use
 
     try:
         info = open_recording(args.recording)

@@ -25,7 +25,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from tools import foxglove
-from tools.session import DEFAULT_ENDPOINT, SessionError, open_session, resolve_endpoints, session_config
+from world.protocol.session import DEFAULT_ENDPOINT, SessionError, open_session, resolve_endpoints, session_config
 from world import protocol
 from world.protocol import DEFAULT_NAMESPACE, Keys, ProtocolError
 

@@ -138,7 +138,7 @@ def _base_config(base: Path | None) -> dict:
     """A --zenoh-config file as Zenoh read it (so json5 and defaults are Zenoh's own), to lay logins over."""
     if base is None:
         return {}
-    from tools.session import load_config_file
+    from world.protocol.session import load_config_file
 
     return json.loads(str(load_config_file(base)))
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tools.analysis import format_table, summarize
 from tools.cli import UsageError
-from tools.session import (ConfigFileError, free_port, load_config_file, open_session, per_robot_config,
+from world.protocol.session import (ConfigFileError, free_port, load_config_file, open_session, per_robot_config,
                            session_config, tcp_port_in_use)
 from world import protocol as wire
 

@@ -13,7 +13,7 @@ from typing import Callable
 
 from tools import foxglove as channels
 from tools.recorder import ConfigCapture, enqueue_into, foxglove_channels, write_pending
-from tools.session import open_session, session_config
+from world.protocol.session import open_session, session_config
 from world.protocol import Keys
 
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
@@ -184,7 +184,7 @@ def _port(text: str) -> int:
 
 def cmd_view(args) -> int:
     from tools.cli import UsageError, stop_on_signals
-    from tools.session import SessionError, resolve_endpoints
+    from world.protocol.session import SessionError, resolve_endpoints
 
     connect = resolve_endpoints(args.connect, args.zenoh_config, "connect", "client")
     options = ViewOptions(namespace=args.namespace, connect=list(connect), host=args.host, port=args.port,

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 
-from tools.session import open_session, session_config
+from world.protocol.session import open_session, session_config
 from world import protocol as wire
 
 # The lease of robot_agent/node.py (AGENT_LEASE_MS), not imported so that a floor agent loads no controller code.

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import zenoh
 
-from tools.session import open_session, session_config
 from world import protocol as wire
 from world.loop import EVENT_KINDS, FINISHED, RUNNING, LockstepLoop
 from world.protocol.scenario import Scenario
+from world.protocol.session import open_session, session_config
 from world.sim import World
 
 log = logging.getLogger("vchain.world")

@@ -124,7 +124,7 @@ class Lines:
 
 def monitor(endpoint: str, namespace: str) -> None:
     """Print the world's events and progress as JSON lines (run inside the world's namespace)."""
-    from tools.session import open_session, session_config
+    from world.protocol.session import open_session, session_config
 
     keys = wire.Keys(namespace)
     printing = threading.Lock()   # callbacks of two subscribers may run at once: one whole line each

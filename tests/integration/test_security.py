@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from tools.recorder import read_recording
-from tools.session import SessionError, free_port, open_session, session_config
+from world.protocol.session import SessionError, free_port, open_session, session_config
 from world import protocol as wire
 from tools.recorder import RECORDING_EPOCH_NS
 from world.protocol.scenario import load as load_scenario

@@ -14,7 +14,7 @@ from websockets.sync.client import connect
 
 from tests.integration.conftest import start, wait_until
 from tools.foxglove import schema
-from tools.session import free_port
+from world.protocol.session import free_port
 
 pytestmark = pytest.mark.integration
 

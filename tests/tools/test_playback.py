@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tools.recorder import TruncatedRecordingWarning, read_recording
-from tools.session import free_port, open_session, session_config
+from world.protocol.session import free_port, open_session, session_config
 from world import protocol as wire
 
 from tests.processes import assert_one_line_error, start as start_process, vchain, wait_until

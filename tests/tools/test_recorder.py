@@ -456,7 +456,7 @@ def wait_for_token(session, key: str, timeout: float = 15.0) -> None:
 @pytest.mark.integration
 def test_live_recorder_keeps_every_message_published_with_block(tmp_path):
     import zenoh
-    from tools.session import free_port, open_session, session_config
+    from world.protocol.session import free_port, open_session, session_config
 
     port, namespace = free_port(), f"rec{os.getpid()}"
     keys = Keys(namespace)
@@ -498,7 +498,7 @@ def test_bad_output_path_exits_2_with_one_line(tmp_path):
 
 
 def test_nothing_listening_exits_2_with_one_line(tmp_path):
-    from tools.session import free_port
+    from world.protocol.session import free_port
 
     result = subprocess.run([PYTHON, "-m", "tools.recorder", "-o", str(tmp_path / "x.mcap"), "--wait", "0.3",
                              "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True,

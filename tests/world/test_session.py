@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from tools import cli, recorder
-from tools.session import ConfigFileError, file_endpoints, load_config_file, resolve_endpoints, session_config
+from world.protocol.session import (ConfigFileError, file_endpoints, load_config_file, resolve_endpoints,
+                                    session_config)
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 

@@ -1,4 +1,8 @@
-"""Zenoh session configuration shared by every process: loopback by default, no multicast, explicit endpoints."""
+"""Zenoh session settings every process uses: loopback by default, no multicast, explicit endpoints.
+
+The transport half of the wire contract; it imports zenoh only inside its functions, so `from world import protocol`
+never loads zenoh.
+"""
 from __future__ import annotations
 
 import json
