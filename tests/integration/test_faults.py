@@ -21,9 +21,9 @@ import pytest
 from robot_agent.agent import actions_of
 from robot_agent.node import AGENT_LEASE_MS
 from robot_agent.policies import load_qtable
-from tools.bench import recorded_counts, scenario_toml
-from tools.info import recover
-from tools.recorder import RECORDING_EPOCH_NS, read_recording
+from tools.bench.scaling import recorded_counts, scenario_toml
+from tools.recording.reader import RECORDING_EPOCH_NS, read_recording
+from tools.recording.recover import recover
 from world import protocol as wire
 from world.protocol.scenario import Scenario
 

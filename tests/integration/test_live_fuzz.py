@@ -16,8 +16,8 @@ import msgpack
 import pytest
 import zenoh
 
-from tools.inproc import default_agents, run_inproc
-from tools.recorder import read_recording
+from tools.run.inproc import default_agents, run_inproc
+from tools.recording.reader import read_recording
 from world import protocol as wire
 from world.loop import REJECT_REASONS
 from world.protocol.scenario import load

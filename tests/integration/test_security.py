@@ -10,10 +10,10 @@ import time
 import pytest
 import zenoh
 
-from tools.recorder import read_recording
+from tools.recording.reader import read_recording
 from world.protocol.session import SessionError, free_port, open_session, session_config
 from world import protocol as wire
-from tools.recorder import RECORDING_EPOCH_NS
+from tools.recording.reader import RECORDING_EPOCH_NS
 from world.protocol.scenario import load as load_scenario
 
 from .conftest import start, vchain, wait_until

@@ -13,7 +13,7 @@ from websockets.exceptions import InvalidHandshake, InvalidURI
 from websockets.sync.client import connect
 
 from tests.integration.conftest import start, wait_until
-from tools.foxglove import schema
+from tools.recording.foxglove import schema
 from world.protocol.session import free_port
 
 pytestmark = pytest.mark.integration

@@ -10,8 +10,8 @@ import msgpack
 import pytest
 import zenoh
 
-from tools.analysis import read_events, summarize
-from tools.recorder import read_recording
+from tools.analysis.states import summarize
+from tools.recording.reader import read_events, read_recording
 from world import protocol as wire
 
 from .conftest import vchain, wait_until
@@ -124,7 +124,7 @@ def test_world_drops_bad_commands_and_keeps_stepping(net, processes):
         garbage = [b"", b"\xff" * 10, b"not msgpack", msgpack.packb([1, 2, 3]), nan_command, huge,
                    msgpack.packb({"v": 99, "type": "Command"}), os.urandom(3000)]
         bad = 0
-        for i in range(50):
+        for _ in range(50):
             for payload in garbage:
                 session.put(net.keys.cmd("r0"), payload, congestion_control=zenoh.CongestionControl.BLOCK)
                 bad += 1

@@ -8,7 +8,7 @@ import threading
 import time
 from pathlib import Path
 
-from tools.bench import memory_status_kb
+from tools.bench.scaling import memory_status_kb
 from world import protocol as wire
 
 

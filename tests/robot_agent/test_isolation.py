@@ -34,7 +34,7 @@ def test_the_agent_command_line_does_not_load_the_simulation():
     experiments, view, ...); neither the simulation nor numba (about 100 MB resident) may come with them into an
     agent process."""
     parsed = imported_modules("tools.cli") | imported_modules("tools.cli; tools.cli.build_parser()")
-    assert {"tools.bench", "tools.experiments", "tools.view"} <= parsed
+    assert {"tools.bench.scaling", "tools.experiments.experiments", "tools.recording.view"} <= parsed
     assert not [m for m in WORLD_INTERNALS + ("numba", "world.sensor_kernels") if m in parsed]
 
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from robot_agent import behaviours
-from tools.bench import bench_scenario
+from tools.bench.scaling import bench_scenario
 
 
 def both_ways(pose, target, walls):

@@ -1,10 +1,13 @@
-"""Real recordings for the tests of the recording tools: short in-process runs written by the RecordingWriter."""
+"""Real recordings for the tests of the recording and analysis tools: short in-process runs written by the
+RecordingWriter, and what `vchain render` draws of one."""
 from __future__ import annotations
 
 from pathlib import Path
 
-from tools.inproc import default_agents, run_inproc
-from tools.recorder import RecordingWriter, world_config_payload
+from tools.analysis.render import RunData, run_data
+from tools.recording.reader import open_recording, read_run
+from tools.recording.recorder import RecordingWriter, world_config_payload
+from tools.run.inproc import default_agents, run_inproc
 from world import protocol as wire
 from world.protocol.scenario import Scenario
 
@@ -40,3 +43,8 @@ def cut_mid_chunk(source: Path, target: Path, fraction: float = 0.6) -> int:
     size = start + (end - start) // 2
     target.write_bytes(data[:size])
     return size
+
+
+def load_for_render(path: Path) -> RunData:
+    """What `vchain render` draws of a recording: the reader's info and run (with states), as render takes them."""
+    return run_data(open_recording(path), read_run(path, states=True))

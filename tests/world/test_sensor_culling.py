@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from tests.world.test_sensor_equivalence import ALL_ROUND, MIXED, OUTSIDE_BEACONS
-from tools.bench import bench_scenario
+from tools.bench.scaling import bench_scenario
 from world.protocol.scenario import Arena
 from world.sensors import CULL_MIN_ROBOTS, SensorModel
 

@@ -75,7 +75,7 @@ def test_a_crowd_matches_the_reference():
 
 def test_a_run_of_the_paper_arena_matches_the_reference():
     """Robots as the world moves them: in the corridors, in queues, seeing each other and the beacons."""
-    from tools.inproc import default_agents, run_inproc
+    from tools.run.inproc import default_agents, run_inproc
     poses = []
     run_inproc(Scenario(), default_agents(6, seed=2), 2, 60, on_tick=lambda loop: poses.append(
         loop.world.physics.poses(loop.world.robot_ids).copy()))

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from tools import cli, recorder
+from tools import cli
+from tools.cli.verb import record
 from world.protocol.session import (ConfigFileError, file_endpoints, load_config_file, resolve_endpoints,
                                     session_config)
 
@@ -85,7 +86,7 @@ def test_every_entry_point_rejects_a_bad_config_file_with_one_line(tmp_path, cap
 
 def test_the_recorder_rejects_a_missing_config_file_with_one_line(tmp_path, capsys):
     missing = tmp_path / "missing.json5"
-    assert recorder.main(["-o", str(tmp_path / "x.mcap"), "--zenoh-config", str(missing)]) == 2
+    assert record.run(["-o", str(tmp_path / "x.mcap"), "--zenoh-config", str(missing)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(missing) in err
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from tools.inproc import default_agents, run_inproc
+from tools.run.inproc import default_agents, run_inproc
 from world import protocol as wire
 from world.protocol.scenario import Scenario
 

@@ -1,0 +1,82 @@
+"""`vchain bench`: ticks per second and real-time factor on this machine, in-process, over Zenoh and on the bare
+Zenoh floor; recorder throughput; an agent's peak memory."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tools.bench.scaling import (DEFAULT_INPROC, DEFAULT_REPEATS, DEFAULT_ZENOH, MIN_SIM_SECONDS, PAPER_ROBOTS,
+                                 QUICK_INPROC, QUICK_SIM_SECONDS, QUICK_ZENOH, BenchError, BenchPlan, format_table,
+                                 plot_scaling, run_benchmark)
+from tools.cli.args import UsageError, positive_float, positive_int
+
+HELP = "ticks per second and real-time factor on this machine"
+DESCRIPTION = ("Ticks per second and real-time factor in-process, over Zenoh lockstep (agents as processes) and on "
+               "the bare Zenoh lockstep floor for several robot counts; recorder throughput; an agent's peak "
+               "memory. Progress on stderr.")
+
+
+def robot_counts(text: str) -> tuple[int, ...]:
+    """A comma-separated list of robot counts such as 6,12,24."""
+    try:
+        counts = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected robot counts such as 6,12,24; got {text!r}") from None
+    if any(n < 1 for n in counts):
+        raise argparse.ArgumentTypeError(f"robot counts must be at least 1, got {text!r}")
+    return counts
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--json", action="store_true", help="one JSON record per configuration instead of the table")
+    parser.add_argument("--png", type=Path, metavar="FILE", help="also draw the scaling curves into this PNG")
+    parser.add_argument("--robots", type=robot_counts, metavar="N,N,...",
+                        help="robot counts for both in-process and Zenoh runs (overrides the two below)")
+    parser.add_argument("--inproc-robots", type=robot_counts, metavar="N,N,...",
+                        help=f"in-process robot counts (default: {','.join(map(str, DEFAULT_INPROC))})")
+    parser.add_argument("--zenoh-robots", type=robot_counts, metavar="N,N,...",
+                        help="agent-process counts over Zenoh, each also measured on the bare Zenoh floor "
+                             f"(default: {','.join(map(str, DEFAULT_ZENOH))})")
+    parser.add_argument("--sim-seconds", type=positive_float,
+                        help=f"simulated seconds of a run of up to {PAPER_ROBOTS} robots; a run of N robots "
+                             f"simulates {PAPER_ROBOTS}/N of it, at least {MIN_SIM_SECONDS:g} s "
+                             f"(default: {BenchPlan.sim_seconds:g}, with --quick {QUICK_SIM_SECONDS:g})")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"a small run: in-process {','.join(map(str, QUICK_INPROC))}, Zenoh "
+                             f"{','.join(map(str, QUICK_ZENOH))}, {QUICK_SIM_SECONDS:g} simulated s")
+    parser.add_argument("--repeats", type=positive_int, metavar="N",
+                        help="runs of each Zenoh configuration and of its floor, alternately; the table gives "
+                             f"the median (default: {DEFAULT_REPEATS}, with --quick 1)")
+    parser.add_argument("--no-recorder", action="store_true", help="skip the recorder throughput run")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+
+
+def plan_from_args(args) -> BenchPlan:
+    quick = args.quick
+    inproc = args.robots or args.inproc_robots or (QUICK_INPROC if quick else DEFAULT_INPROC)
+    zenoh = args.robots or args.zenoh_robots or (QUICK_ZENOH if quick else DEFAULT_ZENOH)
+    seconds = args.sim_seconds or (QUICK_SIM_SECONDS if quick else BenchPlan.sim_seconds)
+    repeats = args.repeats or (1 if quick else DEFAULT_REPEATS)
+    return BenchPlan(tuple(inproc), tuple(zenoh), seconds, not args.no_recorder, args.seed, repeats)
+
+
+def main(args) -> int:
+    if args.png is not None and not args.png.parent.is_dir():
+        raise UsageError(f"--png {args.png}: no such directory {args.png.parent}")
+    plan = plan_from_args(args)
+    try:
+        records = run_benchmark(plan, say=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
+    except BenchError as exc:
+        print(f"vchain bench: error: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        for record in records:
+            print(json.dumps(record))
+    else:
+        print(format_table(records))
+    if args.png is not None:
+        plot_scaling(records, args.png)
+        print(f"bench: scaling curves in {args.png}", file=sys.stderr)
+    return 0

@@ -1,0 +1,77 @@
+"""`vchain calibrate`: measure c(n, m), the interference i(n, m) and the slot values of the static allocations,
+and check the paper's Eqs. 3 and 4 (tools/experiments/calibrate.py)."""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from tools.cli.args import UsageError, load_scenario, non_negative_float, positive_float, positive_int
+from tools.experiments import calibrate
+from tools.experiments.calibrate import ROBOTS
+
+HELP = "measure c(n, m), interference i(n, m) and slot values; check Eqs. 3 and 4"
+DESCRIPTION = (
+    "Run the static allocations m:6-m of six robots (m = 1..5), --repeats times each, in parallel in-process, and "
+    "measure per circuit n and robot count m after the warm-up: deliveries per minute c(n, m), avoidances per "
+    "traversal i(n, m), the slot value s(n, m) = r_n - p i(n, m) (Eq. 2) and the marginal slot value (c(n, m) - "
+    "c(n, m-1)) r_n (Eq. 1). Prints the table and PASS/FAIL for Eq. 3, Eq. 4 and i(n, 3), i(n, 4) within 25% of "
+    "the paper's 4 and 6; --out writes the calibration file that `vchain experiment ... --calibration FILE` "
+    "reads.")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    duration = parser.add_mutually_exclusive_group()
+    duration.add_argument("--sim-hours", type=positive_float, default=None, metavar="H",
+                          help="simulated hours per trial, warm-up included (default: 1)")
+    duration.add_argument("--sim-seconds", type=positive_float, default=None, help=argparse.SUPPRESS)  # tests
+    parser.add_argument("--warmup-minutes", type=non_negative_float, default=5.0, metavar="W",
+                        help="simulated minutes at the start of each trial left out of c and i (default: "
+                             "%(default)g)")
+    parser.add_argument("--repeats", type=positive_int, default=2, metavar="K",
+                        help="trials per allocation, each with its own seed (default: %(default)s)")
+    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="N",
+                        help="trials run at once, one process each (default: the CPU count, %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S",
+                        help="base seed; each trial's seed derives from it, the allocation and the repeat "
+                             "(default: %(default)s)")
+    parser.add_argument("--json", action="store_true", help="print the measurements and verdicts as JSON")
+    parser.add_argument("--out", type=Path, default=None, metavar="FILE.json",
+                        help="write the calibration file for `vchain experiment ... --calibration FILE` "
+                             "(c(n, m) for the best static allocation, with i and s)")
+    parser.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                        help="scenario TOML file; r_n and p are taken from it (default: the paper's world, "
+                             "r = 17, 14 and p = 3)")
+    parser.add_argument("--trials-dir", type=Path, default=None, metavar="DIR",
+                        help="where the trials' files go (default: runs/calibrate-<date>-<time>)")
+
+
+# ---------------------------------------------------------------- the trials
+
+
+def _validate(args) -> tuple[float, float, object]:
+    sim_seconds = args.sim_seconds if args.sim_seconds is not None else (args.sim_hours or 1.0) * 3600.0
+    warmup_s = args.warmup_minutes * 60.0
+    if warmup_s >= sim_seconds:
+        raise UsageError(f"--warmup-minutes {args.warmup_minutes:g} leaves nothing of a {sim_seconds / 3600:g} h "
+                         f"trial to measure")
+    if args.out is not None:
+        if args.out.is_dir():
+            raise UsageError(f"--out {args.out} is a directory; give a file name such as calibration.json")
+        if not args.out.parent.is_dir():
+            raise UsageError(f"--out {args.out}: no such directory {args.out.parent}")
+    if args.trials_dir is not None and args.trials_dir.exists() and not args.trials_dir.is_dir():
+        raise UsageError(f"--trials-dir {args.trials_dir} is a file, not a directory")
+    args.values = None
+    scenario = load_scenario(args)   # a bad scenario is a UsageError naming the field
+    if scenario.circuits != 2:
+        raise UsageError(f"calibration needs a scenario with two circuits, {args.scenario} has {scenario.circuits}")
+    if len(scenario.start_poses) < ROBOTS:
+        raise UsageError(f"calibration needs start poses for {ROBOTS} robots, {args.scenario} has "
+                         f"{len(scenario.start_poses)}")
+    return sim_seconds, warmup_s, scenario
+
+
+def main(args) -> int:
+    sim_seconds, warmup_s, scenario = _validate(args)
+    return calibrate.run(args, sim_seconds, warmup_s, scenario)

@@ -1,0 +1,94 @@
+"""`vchain experiment NAME`: the paper's experiments (Sections 6.1-6.4) as batches of trials in parallel, then the
+report."""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from tools.cli.args import UsageError, positive_int
+from tools.experiments import experiments
+from tools.experiments.allocation import load_calibration
+from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES
+
+HELP = "the paper's experiments (6.1-6.4) in parallel, with report"
+DESCRIPTION = ("Run the paper's experiments as batches of trials in parallel, then write per-trial JSON, CSVs, "
+               "figures and report.md (the paper's numbers next to ours, with a t-test per claim) into --out.")
+
+
+def time_scale(text: str) -> float:
+    if text in TIME_SCALES:
+        return TIME_SCALES[text]
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or one of {', '.join(TIME_SCALES)}; got {text!r}") \
+            from None
+    if not 0 < value <= 10:
+        raise argparse.ArgumentTypeError(f"must be in (0, 10], got {text}")
+    return value
+
+
+def hours_to_scale(text: str) -> float:
+    try:
+        hours = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected simulated hours, got {text!r}") from None
+    longest = 10 * PHASES["initial"].hours
+    if not 0 < hours <= longest:
+        raise argparse.ArgumentTypeError(f"must be in (0, {longest:g}] simulated hours, got {text}")
+    return hours / PHASES["initial"].hours
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", choices=NAMES, metavar="NAME",
+                        help="initial (6.1), vacancy (6.2), no-vacancy (6.3), swap (6.4), all (the four in "
+                             "order, each from the Q-tables of the one before), or calibrate (every static "
+                             "allocation of 6 and 5 robots, for c(n, m) and the best static line)")
+    parser.add_argument("--trials", type=positive_int, default=20, help="trials per group (default: %(default)s)")
+    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                        help="trials run at once, one process each (default: the CPU count, %(default)s)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="base seed; each trial's seed derives from it, the experiment, the group and the "
+                             "trial index (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("experiments"),
+                        help="directory for trials, figures and report.md (default: %(default)s)")
+    scale = parser.add_mutually_exclusive_group()
+    scale.add_argument("--hours", type=hours_to_scale, dest="time_scale", metavar="H", default=argparse.SUPPRESS,
+                       help="the initial experiment's trial length in simulated hours (the paper's: 5); every "
+                            "other duration scales with it, e.g. --hours 1 is --time-scale 0.2")
+    scale.add_argument("--time-scale", type=time_scale, default=1.0, metavar="F",
+                        help="multiply every duration, convergence period and bin width by F; a number or "
+                             + ", ".join(f"{k} (={v:g})" for k, v in TIME_SCALES.items())
+                             + ". The paper's durations (F=1): initial 5 h (convergence 1.25 h), vacancy and "
+                               "no-vacancy 7.5 h (2.5 h), swap 5 h (50 min; the paper gives no duration). "
+                               "(default: 1 = paper)")
+    parser.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc",
+                        help="inproc: each trial in one process (fast, deterministic); zenoh: each trial as real "
+                             "processes through `vchain run` (default: %(default)s)")
+    parser.add_argument("--resume", action="store_true",
+                        help="skip trials whose result.json exists (after Ctrl-C or a failure)")
+    parser.add_argument("--from", dest="source", type=Path, default=None, metavar="DIR",
+                        help="where the earlier phase's trials are, for vacancy, no-vacancy and swap "
+                             "(default: --out)")
+    parser.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+                        help="JSON of measured completion frequencies c(n, m) for the best static allocation "
+                             "(copied to OUT/calibration.json); default: OUT/calibration.json if present, else "
+                             "estimated from the static and random trials")
+    parser.add_argument("--alpha", type=float, default=0.10,
+                        help="significance level of the t-tests (default: the paper's 90%% level, 0.10)")
+
+
+def main(args) -> int:
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a file, not a directory")
+    if args.source is not None and not args.source.is_dir():
+        raise UsageError(f"--from {args.source}: no such directory")
+    if not 0 < args.alpha < 1:
+        raise UsageError(f"--alpha must be between 0 and 1, got {args.alpha}")
+    if args.calibration is not None:
+        try:
+            load_calibration(args.calibration)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    return experiments.run(args)

@@ -1,0 +1,63 @@
+"""`vchain run`: the world, one process per robot and the recorder (or the same cores in-process), with the summary
+at the end."""
+from __future__ import annotations
+
+from datetime import datetime
+from pathlib import Path
+
+from tools.cli.args import (UsageError, add_agent_group_arguments, add_duration, add_network, add_world_options,
+                            load_scenario, positive_int, sim_seconds, stop_on_signals)
+from tools.run import spawn
+from world.protocol.session import free_port, tcp_port_in_use
+
+HELP = "world, N agent processes and a recorder, with a summary at the end"
+DESCRIPTION = ("Start the world, one OS process per robot and the recorder; print each robot's pid (kill -9 one to "
+               "cause a breakdown); print the summary at the end.")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--robots", type=positive_int, default=6, help="number of robots (default: %(default)s)")
+    add_agent_group_arguments(parser)
+    add_world_options(parser)
+    add_duration(parser, 3600.0)
+    parser.add_argument("--record", dest="record", action="store_true", default=True,
+                        help="record the whole namespace to OUT/run.mcap (default)")
+    parser.add_argument("--no-record", dest="record", action="store_false", help="do not record")
+    parser.add_argument("--transport", choices=("zenoh", "inproc"), default="zenoh",
+                        help="zenoh: one OS process per robot (default); inproc: the same cores in this "
+                             "process, no Zenoh (for batches; the same recording for the same seed)")
+    parser.add_argument("--out", type=Path, default=Path("runs"),
+                        help="directory under which a run directory is made (default: %(default)s)")
+    add_network(parser, listen=True)
+    parser.add_argument("--secure", action="store_true",
+                        help="per-run credentials (one login per agent, the recorder and the operator) and Zenoh "
+                             "access control on the world: each agent may only use its own keys, the recorder "
+                             "only listens, only the operator may change task values (see docs/security.md); "
+                             "the logins are in OUT/<run>/secure, the operator's for `vchain set-values "
+                             "--zenoh-config OUT/<run>/secure/operator.json5`")
+
+
+def main(args) -> int:
+    seconds = sim_seconds(args, 3600.0)
+    if args.scenario is not None and not args.scenario.is_file():
+        raise UsageError(f"{args.scenario}: no such scenario file")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a file, not a directory")
+    if args.secure and args.transport == "inproc":
+        raise UsageError("--secure secures Zenoh sessions: it needs --transport zenoh")
+    robot_ids = spawn.group_ids(args, args.robots)
+    args.robots = len(robot_ids)
+    circuits = spawn.allocation_circuits(args.allocation, args.robots)
+    spawn.check_qtable_dirs(args, robot_ids)
+    listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
+    for ep in listen:
+        if tcp_port_in_use(ep):
+            raise UsageError(f"cannot listen on {ep}: the port is in use")
+    run_dir = args.out / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    (run_dir / "logs").mkdir(parents=True)
+    if args.save_qtables is None:
+        args.save_qtables = run_dir / "qtables"
+        args.save_qtables.mkdir()
+    if args.transport == "inproc":
+        return spawn.run_in_process(args, robot_ids, circuits, seconds, run_dir, load_scenario(args))
+    return spawn.run_processes(args, robot_ids, circuits, seconds, run_dir, listen, stop_on_signals())

@@ -1,0 +1,41 @@
+"""`vchain world`: the world process alone (a Zenoh router): waits for --robots agents, then steps."""
+from __future__ import annotations
+
+import json
+import sys
+
+from tools.cli.args import (UsageError, add_duration, add_network, add_world_options, load_scenario, positive_int,
+                            sim_seconds, stop_on_signals)
+from world.protocol.session import resolve_endpoints, tcp_port_in_use
+
+HELP = "the world process alone (a Zenoh router)"
+DESCRIPTION = "Simulate the arena; wait for --robots agents, then step."
+
+
+def add_arguments(parser) -> None:
+    add_world_options(parser)
+    add_duration(parser, 3600.0)
+    parser.add_argument("--robots", type=positive_int, default=1,
+                        help="agents to wait for before simulated time starts (default: %(default)s)")
+    parser.add_argument("--wait-recorder", action="store_true", help="also wait for a recorder before starting")
+    add_network(parser, listen=True)
+
+
+def main(args) -> int:
+    from world import node
+
+    scenario = load_scenario(args)
+    listen = tuple(resolve_endpoints(args.listen, args.zenoh_config, "listen", "router"))
+    for ep in listen:
+        if tcp_port_in_use(ep):
+            raise UsageError(f"cannot listen on {ep}: the port is in use")
+    options = node.WorldOptions(scenario=scenario, seed=args.seed, namespace=args.namespace, listen=listen,
+                                connect=tuple(args.connect or ()), clock=args.clock, speed=args.speed,
+                                sim_seconds=sim_seconds(args, 3600.0), robots=args.robots,
+                                wait_recorder=args.wait_recorder, zenoh_config=args.zenoh_config)
+    stop = stop_on_signals()
+    loop = node.run(options, stop)
+    print(json.dumps({"ticks": loop.world.tick, "robots": loop.world.robot_ids, "rejected": loop.rejects.total,
+                      "published": sum(loop.published.values()), "published_by_key": loop.published,
+                      "rejected_by_reason": loop.rejects.by_reason()}), file=sys.stderr)
+    return 0

@@ -1,0 +1,308 @@
+"""`vchain calibrate`: measure c(n, m), the interference i(n, m) and the slot values behind r1, r2 and p.
+
+The paper (Section 4.1) chose r1 = 17, r2 = 14 and p = 3 from measured interference: about 4 avoidances per
+traversal with 3 robots on a circuit and about 6 with 4. A service slot is then worth s(n, m) = r_n - p i(n, m)
+(Eq. 2) to a robot, and the values must satisfy
+
+    Eq. 3   for all x, y: s(x, 4) < s(y, 3)   (no circuit attracts a fourth robot while a third slot is open)
+    Eq. 4   s(low, 3) < s(high, 3)            (a vacancy on the high-value circuit is filled from the low one)
+
+This command runs the static allocations m:(6-m) of six robots, m = 1..5 (so each circuit is measured with 1 to 5
+robots while the rest of the 6-robot group serves the other one), K repeats each with their own seeds, in
+parallel in-process (tools.experiments.trials.run_trials), and from each trial's result.json measures after the warm-up:
+
+    c(n, m)   deliveries per simulated minute on circuit n
+    i(n, m)   avoidances per traversal of the robots on circuit n: the sum of their avoidances during the
+              traversals completed after the warm-up over the number of those traversals (arrivals); results
+              without the per-period counts fall back to the whole trial, and the output says which was used
+    s(n, m)   r_n - p i(n, m) (Eq. 2), and the marginal slot value of Eq. 1, (c(n, m) - c(n, m - 1)) v_n with
+              c(n, 0) = 0 and v_n = r_n
+
+Cells pool the repeats (ratio estimators: total deliveries / total minutes, total avoidances / total arrivals).
+`--out FILE` writes the calibration JSON that tools.experiments.allocation.load_calibration reads (see its docstring).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+
+ROBOTS = 6
+PAPER_INTERFERENCE = {3: 4.0, 4: 6.0}   # Section 4.1: i(n, 3) ~ 4 and i(n, 4) ~ 6 avoidances per traversal
+TOLERANCE = 0.25                        # "within 25%" of the paper's figures
+AFTER_WARMUP, WHOLE_TRIAL, MIXED = "after the warm-up", "over the whole trial", "mixed"
+
+
+# ---------------------------------------------------------------- the trials
+def allocations(robots: int = ROBOTS) -> list[tuple[int, int]]:
+    """(m on circuit 1, robots - m on circuit 2) for m = 1 .. robots - 1."""
+    return [(m, robots - m) for m in range(1, robots)]
+
+
+def build_specs(sim_seconds: float, warmup_s: float, repeats: int, seed: int, trials_dir: Path,
+                scenario: Path | None, robots: int = ROBOTS) -> list:
+    from tools.experiments.trials import TrialSpec, trial_seed
+
+    ids = tuple(f"r{i}" for i in range(robots))
+    specs = []
+    for high, low in allocations(robots):
+        group = f"static-{high}-{low}"
+        for k in range(repeats):
+            specs.append(TrialSpec(
+                experiment="calibrate", group=group, trial=k, seed=trial_seed(seed, f"calibrate:{group}", k),
+                robot_ids=ids, controller="static", sim_seconds=sim_seconds, stable_start=warmup_s,
+                out_dir=Path(trials_dir) / group / f"trial-{k:03d}", circuits=tuple([1] * high + [2] * low),
+                bin_s=max(30.0, min(300.0, sim_seconds / 4)), scenario=scenario))
+    return specs
+
+
+# ---------------------------------------------------------------- the arithmetic
+def _ratio(a: float, b: float) -> float | None:
+    return a / b if b > 0 else None
+
+
+def _sd(xs: list[float]) -> float | None:
+    if len(xs) < 2:
+        return None
+    mean = sum(xs) / len(xs)
+    return math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1))
+
+
+def measure(results: list[dict], values: tuple[float, ...], punishment: float) -> dict:
+    """The table from finished trial results (result.json records of static trials).
+
+    Returns {"table": {n: {m: cell}}, "basis": AFTER_WARMUP | WHOLE_TRIAL | MIXED, "values", "punishment"}; a cell
+    holds c, i, s, marginal_slot_value, the pooled counts and the sd over trials of c and i.
+    """
+    pooled: dict[tuple[int, int], dict] = {}
+    bases: set[str] = set()
+    for result in results:
+        spec = result["spec"]
+        ids, circuits = list(spec["robot_ids"]), list(spec["circuits"])
+        stable = result["stable"]
+        minutes = float(stable["duration_s"]) / 60.0
+        per_period = result.get("avoidances_stable") is not None and result.get("arrivals_stable") is not None
+        bases.add(AFTER_WARMUP if per_period else WHOLE_TRIAL)
+        avoid = result["avoidances_stable"] if per_period else result["avoidances"]
+        arrive = result["arrivals_stable"] if per_period else result["arrivals"]
+        for n in sorted(set(circuits)):
+            on = [r for r, c in zip(ids, circuits) if c == n]
+            deliveries = float(stable["deliveries"].get(str(n), 0))
+            avoidances = float(sum(avoid.get(r, 0) for r in on))
+            arrivals = float(sum(arrive.get(r, {}).get("pickups", 0) + arrive.get(r, {}).get("deliveries", 0)
+                                 for r in on))
+            cell = pooled.setdefault((n, len(on)), {"trials": 0, "minutes": 0.0, "deliveries": 0.0,
+                                                     "avoidances": 0.0, "arrivals": 0.0, "c_trials": [],
+                                                     "i_trials": []})
+            cell["trials"] += 1
+            cell["minutes"] += minutes
+            cell["deliveries"] += deliveries
+            cell["avoidances"] += avoidances
+            cell["arrivals"] += arrivals
+            if minutes > 0:
+                cell["c_trials"].append(deliveries / minutes)
+            if arrivals > 0:
+                cell["i_trials"].append(avoidances / arrivals)
+    table: dict[int, dict[int, dict]] = {}
+    for (n, m), cell in sorted(pooled.items()):
+        r_n = float(values[n - 1])
+        c = _ratio(cell["deliveries"], cell["minutes"])
+        i = _ratio(cell["avoidances"], cell["arrivals"])
+        table.setdefault(n, {})[m] = {
+            "c": c, "i": i, "s": None if i is None else r_n - punishment * i,
+            "trials": cell["trials"], "minutes": cell["minutes"], "deliveries": cell["deliveries"],
+            "avoidances": cell["avoidances"], "arrivals": cell["arrivals"],
+            "c_sd": _sd(cell["c_trials"]), "i_sd": _sd(cell["i_trials"])}
+    for n, row in table.items():
+        r_n = float(values[n - 1])
+        for m, cell in row.items():
+            previous = 0.0 if m == 1 else row.get(m - 1, {}).get("c")
+            cell["marginal_slot_value"] = (None if cell["c"] is None or previous is None
+                                           else (cell["c"] - previous) * r_n)
+    basis = MIXED if len(bases) > 1 else (bases.pop() if bases else AFTER_WARMUP)
+    return {"table": table, "basis": basis, "values": [float(v) for v in values], "punishment": float(punishment)}
+
+
+def _get(table: dict, n: int, m: int, key: str) -> float | None:
+    return table.get(n, {}).get(m, {}).get(key)
+
+
+def _missing(table: dict, cells: list[tuple[int, int]], key: str) -> list[str]:
+    return [f"{key}({n},{m})" for n, m in cells if _get(table, n, m, key) is None]
+
+
+def verdicts(measured: dict) -> list[dict]:
+    """Eq. 3, Eq. 4 and the 25% checks of i(n, 3) and i(n, 4) against the paper's 4 and 6, as PASS/FAIL lines."""
+    table, values = measured["table"], measured["values"]
+    circuits = list(range(1, len(values) + 1))
+    high = 1 + max(range(len(values)), key=lambda k: (values[k], -k))
+    out = []
+
+    cells = [(n, m) for m in (4, 3) for n in circuits]
+    missing = _missing(table, cells, "s")
+    if missing:
+        out.append({"check": "eq3", "pass": False,
+                    "text": f"Eq. 3 s(x,4) < s(y,3) for all x, y: cannot be checked, not measured: "
+                            f"{', '.join(missing)}"})
+    else:
+        worst4 = max(circuits, key=lambda n: table[n][4]["s"])
+        worst3 = min(circuits, key=lambda n: table[n][3]["s"])
+        s4, s3 = table[worst4][4]["s"], table[worst3][3]["s"]
+        ok = s4 < s3
+        out.append({"check": "eq3", "pass": ok, "max_s4": s4, "min_s3": s3,
+                    "text": f"Eq. 3 s(x,4) < s(y,3) for all x, y: max s(x,4) = s({worst4},4) = {s4:.2f} "
+                            f"{'<' if ok else '>='} min s(y,3) = s({worst3},3) = {s3:.2f}"})
+
+    others = [n for n in circuits if n != high]
+    missing = _missing(table, [(n, 3) for n in circuits], "s")
+    if missing:
+        out.append({"check": "eq4", "pass": False,
+                    "text": f"Eq. 4 s(low,3) < s(high,3): cannot be checked, not measured: {', '.join(missing)}"})
+    else:
+        sh = table[high][3]["s"]
+        ok = all(table[n][3]["s"] < sh for n in others)
+        parts = ", ".join(f"s({n},3) = {table[n][3]['s']:.2f}" for n in others)
+        out.append({"check": "eq4", "pass": ok, "high": high,
+                    "text": f"Eq. 4 s(low,3) < s(high,3), circuit {high} high-value: {parts} "
+                            f"{'<' if ok else 'not <'} s({high},3) = {sh:.2f}"})
+
+    for m, paper in PAPER_INTERFERENCE.items():
+        lo, hi = paper * (1 - TOLERANCE), paper * (1 + TOLERANCE)
+        for n in circuits:
+            i = _get(table, n, m, "i")
+            name = f"i({n},{m})"
+            if i is None:
+                out.append({"check": name, "pass": False, "paper": paper,
+                            "text": f"{name} within {TOLERANCE:.0%} of the paper's {paper:g}: not measured"})
+                continue
+            ok = lo <= i <= hi
+            out.append({"check": name, "pass": ok, "value": i, "paper": paper,
+                        "deviation": (i - paper) / paper,
+                        "text": f"{name} = {i:.2f} avoidances per traversal, {(i - paper) / paper:+.0%} from the "
+                                f"paper's {paper:g} ({'within' if ok else 'outside'} {lo:g}-{hi:g})"})
+    for v in out:
+        v["line"] = f"{'PASS' if v['pass'] else 'FAIL'}  {v['text']}"
+    return out
+
+
+# ---------------------------------------------------------------- output
+def _cell(v: float | None, digits: int = 2) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def format_report(record: dict) -> str:
+    table, values, p = record["table"], record["values"], record["punishment"]
+    s = record["settings"]
+    ms = list(range(1, s["robots"]))
+    lines = [f"calibration: {s['robots']} robots, static allocations m:{s['robots']}-m for m = 1..{s['robots'] - 1}, "
+             f"{s['repeats']} repeat(s) each ({s['trials']} trials), {s['sim_hours']:g} simulated h per trial, "
+             f"measured after a {s['warmup_minutes']:g} min warm-up",
+             f"values r = {', '.join(f'{v:g}' for v in values)}; punishment p = {p:g}; "
+             f"interference i(n,m) = avoidances / traversals of the robots on circuit n, {record['basis']}",
+             ""]
+    rows = [("c(%d,m)  deliveries/min", "c", 2), ("i(%d,m)  avoid./traversal", "i", 2),
+            ("s(%d,m)  r-p*i (Eq. 2)", "s", 2), ("ds(%d,m) dc*r (Eq. 1)", "marginal_slot_value", 2)]
+    width = 26
+    lines.append(" " * width + "".join(f"{'m=' + str(m):>8}" for m in ms))
+    for label, key, digits in rows:
+        for n in sorted(table):
+            lines.append(f"{label % n:<{width}}" + "".join(f"{_cell(_get(table, n, m, key), digits):>8}"
+                                                          for m in ms))
+    lines.append("")
+    lines += [v["line"] for v in record["verdicts"]]
+    if record.get("failures"):
+        lines.append("")
+        lines.append(f"{len(record['failures'])} trial(s) failed; the table is from the others")
+    lines.append("")
+    lines.append(f"trials: {record['trials_dir']}")
+    if record.get("out"):
+        lines.append(f"calibration file: {record['out']}")
+    return "\n".join(lines)
+
+
+def calibration_file(record: dict) -> dict:
+    """The calibration JSON (tools.experiments.allocation's format): completion_per_min plus i, s and the verdicts."""
+    table = record["table"]
+
+    def column(key: str, zero: bool = False) -> dict:
+        out = {}
+        for n, row in sorted(table.items()):
+            cells = {0: 0.0} if zero else {}
+            cells.update({m: cell[key] for m, cell in row.items() if cell[key] is not None})
+            out[str(n)] = {str(m): v for m, v in sorted(cells.items())}
+        return out
+
+    s = record["settings"]
+    return {
+        "completion_per_min": column("c", zero=True),
+        "interference_per_traversal": column("i"),
+        "slot_value": column("s"),
+        "marginal_slot_value": column("marginal_slot_value"),
+        "values": record["values"],
+        "punishment": record["punishment"],
+        "interference_basis": record["basis"],
+        "verdicts": {v["check"]: {"pass": v["pass"], "line": v["line"]} for v in record["verdicts"]},
+        "settings": s,
+        "source": f"vchain calibrate: static allocations m:{s['robots']}-m of {s['robots']} robots (m = 1.."
+                  f"{s['robots'] - 1}), {s['repeats']} repeat(s), {s['sim_hours']:g} h each, after a "
+                  f"{s['warmup_minutes']:g} min warm-up; deliveries per simulated minute",
+    }
+
+
+def _json_ready(record: dict) -> dict:
+    out = dict(record)
+    out["table"] = {str(n): {str(m): cell for m, cell in row.items()} for n, row in record["table"].items()}
+    return out
+
+
+# ---------------------------------------------------------------- the command
+def run(args, sim_seconds: float, warmup_s: float, scenario) -> int:
+    """`vchain calibrate` once its options are checked: the trials, the table, the verdicts, the calibration file
+    (args.out) unless a trial failed; 1 when one did."""
+    from tools.experiments.experiments import code_fingerprint, command_line
+    from tools.experiments.trials import failures, run_trials
+
+    trials_dir = args.trials_dir or Path("runs") / f"calibrate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    scenario_path = args.scenario.resolve() if args.scenario is not None else None
+    specs = build_specs(sim_seconds, warmup_s, args.repeats, args.seed, trials_dir, scenario_path)
+    code = code_fingerprint()   # before the trials: the sources they run
+    started = time.monotonic()
+    try:
+        results = run_trials(specs, args.jobs, desc="calibrate")
+    except KeyboardInterrupt:
+        print(f"vchain calibrate: interrupted; finished trials are under {trials_dir}", file=sys.stderr)
+        raise
+    failed = failures(results)
+    ok = [r for r in results if "error" not in r]
+    measured = measure(ok, tuple(scenario.referee.circuit_values), scenario.learning.punishment)
+    record = {
+        **measured,
+        "settings": {"robots": ROBOTS, "sim_hours": sim_seconds / 3600.0, "warmup_minutes": warmup_s / 60.0,
+                     "repeats": args.repeats, "trials": len(specs), "seed": args.seed, "jobs": args.jobs,
+                     "scenario": None if scenario_path is None else str(scenario_path),
+                     "allocations": [f"{h}:{l}" for h, l in allocations()],
+                     "command": command_line(), "code": code,
+                     "wall_seconds": round(time.monotonic() - started, 1),
+                     "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")},
+        "verdicts": verdicts(measured),
+        "trials_dir": str(trials_dir),
+        "failures": [{"trial": f"{f['spec']['group']}/trial {f['spec']['trial']}",
+                      "error": (f["error"].strip().splitlines() or ["?"])[-1],
+                      "traceback": str(Path(f["spec"]["out_dir"]) / "error.txt")} for f in failed],
+        "out": None,
+    }
+    if args.out is not None and not failed:
+        args.out.write_text(json.dumps(calibration_file(record), indent=1) + "\n")
+        record["out"] = str(args.out)
+    print(json.dumps(_json_ready(record), indent=1) if args.json else format_report(record))
+    for f in record["failures"]:
+        print(f"FAILED calibrate/{f['trial']}: {f['error']} (traceback: {f['traceback']})", file=sys.stderr)
+    if failed:
+        unwritten = f"; {args.out} was not written" if args.out is not None else ""
+        print(f"vchain calibrate: {len(failed)} of {len(specs)} trial(s) failed{unwritten}", file=sys.stderr)
+        return 1
+    return 0

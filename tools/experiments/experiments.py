@@ -1,0 +1,278 @@
+"""`vchain experiment NAME`: the paper's experiments (Sections 6.1-6.4) as batches of trials, then the report.
+
+Layout of OUT (default ./experiments):
+
+    OUT/<experiment>/<group>/trial-NNN/   one trial (result.json, qtables/, events.msgpack.gz, error.txt)
+    OUT/<experiment>/experiment.json      how it was run (command, seed, trials, transport, time scale, machine)
+    OUT/<experiment>/trials.csv           one row per trial
+    OUT/aggregate.json, aggregate.csv     means, sds and tests of every experiment
+    OUT/figures/*.png, OUT/report.md      the figures and the report
+
+Groups: vc (the learning group, the paper's A), random (R), static (S).
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from tools.errors import InputError
+from tools.experiments.trials import ResumeMismatch, TrialSpec, failures, load_result, run_trials, trial_seed
+
+TIME_SCALES = {"paper": 1.0, "medium": 0.2, "small": 0.02, "tiny": 0.002}
+SWAPPED_HOURS = 5.0   # the paper gives 6.4's convergence period (50 min) but not its duration
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    section: str
+    robots: int                 # robots in the arena
+    hours: float                # trial duration at the paper's scale
+    convergence_hours: float    # the stable period is the rest
+    groups: tuple[str, ...]
+    source: str | None = None   # the phase whose final Q-tables this one starts from
+    remove: str | None = None   # "high" or "low": which dedicated robot of the source trial to leave out
+    swap_values: bool = False
+    static_high: int | None = None   # static baseline: robots on the high-value circuit
+    title: str = ""
+
+
+PHASES = {
+    "initial": Phase("initial", "6.1", 6, 5.0, 1.25, ("vc", "random"), title="Initial task distribution"),
+    "vacancy": Phase("vacancy", "6.2", 5, 7.5, 2.5, ("vc", "random", "static"), source="initial", remove="high",
+                     static_high=2, title="Vacancy from robot breakdown"),
+    "no-vacancy": Phase("no-vacancy", "6.3", 5, 7.5, 2.5, ("vc", "random", "static"), source="initial",
+                        remove="low", static_high=3, title="Breakdown without vacancy"),
+    "swap": Phase("swap", "6.4", 5, SWAPPED_HOURS, 50.0 / 60.0, ("vc", "random"), source="vacancy",
+                  swap_values=True, title="Changing sub-task values"),
+}
+CALIBRATE = Phase("calibrate", "-", 6, 2.0, 0.25, (), title="Calibration: every static allocation")
+ORDER = ("initial", "vacancy", "no-vacancy", "swap")
+NAMES = (*ORDER, "all", "calibrate")
+
+
+# ---------------------------------------------------------------- building the specs
+def durations(phase: Phase, scale: float) -> dict[str, float]:
+    seconds = phase.hours * 3600.0 * scale
+    stable = phase.convergence_hours * 3600.0 * scale
+    return {"sim_seconds": seconds, "stable_start": stable, "bin_s": max(30.0, 300.0 * scale),
+            "early_s": min(stable, max(60.0, 1800.0 * scale)), "scale": scale}
+
+
+def trial_dir(out: Path, experiment: str, group: str, trial: int) -> Path:
+    return out / experiment / group / f"trial-{trial:03d}"
+
+
+def _spec(phase: Phase, group: str, trial: int, args, ids, d, **kw) -> TrialSpec:
+    return TrialSpec(experiment=phase.name, group=group, trial=trial,
+                     seed=trial_seed(args.seed, f"{phase.name}:{group}", trial), robot_ids=tuple(ids),
+                     controller=kw.pop("controller", group), sim_seconds=d["sim_seconds"],
+                     stable_start=d["stable_start"], out_dir=trial_dir(args.out, phase.name, group, trial),
+                     bin_s=d["bin_s"], windows=(("early", 0.0, d["early_s"]),), transport=args.transport, **kw)
+
+
+def source_trials(phase: Phase, args) -> list[tuple[Path, dict]]:
+    """The earlier phase's finished learning trials 0..trials-1, or an InputError naming what is missing."""
+    root = args.source or args.out
+    found, lacking = [], []
+    for i in range(args.trials):
+        d = trial_dir(root, phase.source, "vc", i)
+        result = load_result(d)
+        ids = result["spec"]["robot_ids"] if result else []
+        if result is None or not all((d / "qtables" / f"{r}.json").is_file() for r in ids):
+            lacking.append(i)
+        else:
+            found.append((d, result))
+    if lacking:
+        shown = ", ".join(str(i) for i in lacking[:8]) + (" ..." if len(lacking) > 8 else "")
+        raise InputError(f"{phase.name} starts from the Q-tables that {phase.source} trials 0..{args.trials - 1} "
+                         f"ended with, but {root / phase.source / 'vc'} lacks trial(s) {shown}; run `vchain "
+                         f"experiment {phase.source} --trials {args.trials} --out {root}` first")
+    return found
+
+
+def choose_removal(result: dict, which: str, rng: np.random.Generator) -> tuple[str, str]:
+    """A robot dedicated to the high (or low) value circuit, at random; if none, the one leaning most that way."""
+    high = int(result["high_circuit"])
+    ids = list(result["spec"]["robot_ids"])
+    dedicated = result["dedicated"]
+    low = next(c for c in sorted({int(c) for r in ids for c in (dedicated[r]["q_source"] or {})}) if c != high)
+    target = high if which == "high" else low
+    candidates = [r for r in ids if dedicated[r]["greedy_circuit"] == target]
+    if candidates:
+        return str(rng.choice(candidates)), f"dedicated to the {which}-value circuit (chosen at random among " \
+                                            f"{len(candidates)})"
+    margin = {r: dedicated[r]["q_source"][str(target)] - dedicated[r]["q_source"][str(high if target == low else low)]
+              for r in ids}
+    best = max(ids, key=lambda r: (margin[r], -ids.index(r)))
+    return best, f"no robot was dedicated to the {which}-value circuit; removed the one whose Q prefers it most"
+
+
+def build_specs(phase: Phase, args) -> tuple[list[TrialSpec], dict]:
+    d = durations(phase, args.time_scale)
+    specs: list[TrialSpec] = []
+    notes: dict = {"removals": {}}
+    if phase.name == "initial":
+        ids = [f"r{i}" for i in range(phase.robots)]
+        for i in range(args.trials):
+            for group in phase.groups:
+                specs.append(_spec(phase, group, i, args, ids, d))
+        return specs, notes
+    if phase.name == "calibrate":
+        for robots in (6, 5):
+            ids = [f"r{i}" for i in range(robots)]
+            for h in range(robots + 1):
+                group = f"static-{h}-{robots - h}"
+                for i in range(args.trials):
+                    specs.append(_spec(phase, group, i, args, ids, d, controller="static",
+                                       circuits=tuple([1] * h + [2] * (robots - h))))
+        return specs, notes
+    for i, (src_dir, src) in enumerate(source_trials(phase, args)):
+        ids = list(src["spec"]["robot_ids"])
+        values = list(src["values"])
+        removed = None
+        if phase.remove:
+            rng = np.random.default_rng(trial_seed(args.seed, f"{phase.name}:removal", i))
+            removed, why = choose_removal(src, phase.remove, rng)
+            ids.remove(removed)
+            notes["removals"][i] = {"robot": removed, "why": why}
+        if phase.swap_values:
+            values = values[::-1]
+        kw = dict(values=tuple(values), removed=removed, source=str(src_dir))
+        for group in phase.groups:
+            if group == "vc":
+                specs.append(_spec(phase, group, i, args, ids, d, qtables_in=src_dir / "qtables", **kw))
+            elif group == "random":
+                specs.append(_spec(phase, group, i, args, ids, d, **kw))
+            else:
+                high = 1 + int(np.argmax(values))
+                low = 2 if high == 1 else 1
+                circuits = tuple([high] * phase.static_high + [low] * (len(ids) - phase.static_high))
+                specs.append(_spec(phase, group, i, args, ids, d, circuits=circuits, **kw))
+    return specs, notes
+
+
+# ---------------------------------------------------------------- running
+def machine() -> dict:
+    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
+            "processor": platform.processor() or platform.machine()}
+
+
+# What decides a trial's outcome: the simulator, the agents, the code that builds and runs trials, and the code
+# that turns a trial into its result.json (the analysis and the allocation tables it calls, and the recorder's
+# reader for trials over Zenoh). Reports, figures and the command line are left out, so editing them does not mark
+# the phases of a batch as mixed.
+TRIAL_SOURCES = ("world", "robot_agent", "tools/run/inproc.py", "tools/experiments/trials.py",
+                 "tools/experiments/experiments.py", "tools/experiments/calibrate.py", "tools/analysis/states.py",
+                 "tools/experiments/allocation.py", "tools/recording/reader.py", "tools/recording/recorder.py")
+
+
+def code_fingerprint(root: Path | None = None) -> dict:
+    """The git commit and a hash of the sources a trial runs (TRIAL_SOURCES), so mixed code versions show."""
+    import hashlib
+    import subprocess
+
+    root = root or Path(__file__).resolve().parents[2]
+    digest = hashlib.sha256()
+    files = [p for name in TRIAL_SOURCES for p in ([root / name] if name.endswith(".py") else (root / name).rglob("*"))]
+    for path in sorted(p for p in files if p.suffix in (".py", ".toml") and p.is_file()):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
+                                text=True, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"git": commit, "sources_sha256": digest.hexdigest()[:16]}
+
+
+def command_line() -> str:
+    argv = sys.argv[:]
+    if argv and (argv[0].endswith("vchain") or argv[0].endswith("__main__.py") or argv[0] == "-m"):
+        argv = ["vchain", *argv[1:]]
+    return " ".join(argv)
+
+
+def run_phase(phase: Phase, args) -> list[dict]:
+    specs, notes = build_specs(phase, args)
+    started = time.monotonic()
+    meta = {"name": phase.name, "section": phase.section, "title": phase.title, "command": command_line(),
+            "seed": args.seed, "trials": args.trials, "jobs": args.jobs, "transport": args.transport,
+            "time_scale": args.time_scale, "durations": durations(phase, args.time_scale),
+            "robots": phase.robots, "groups": list(phase.groups), "source": phase.source,
+            "started": datetime.now(timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
+            "code": code_fingerprint(),
+            "removals": notes["removals"], "alpha": args.alpha}
+    (args.out / phase.name).mkdir(parents=True, exist_ok=True)
+    try:
+        results = run_trials(specs, args.jobs, desc=f"{phase.name} ({phase.section})", resume=args.resume)
+    except ResumeMismatch as exc:
+        raise InputError(str(exc)) from None
+    meta["wall_seconds"] = time.monotonic() - started
+    meta["failures"] = len(failures(results))
+    (args.out / phase.name / "experiment.json").write_text(json.dumps(meta, indent=1))
+    if phase.name == "calibrate":
+        write_calibration(args.out, results)
+    return results
+
+
+def write_calibration(out: Path, results: list[dict]) -> None:
+    from tools.experiments.allocation import completion_table, table_to_json
+
+    ok = [r for r in results if "error" not in r]
+    table = completion_table([r["occupancy_stable"] for r in ok])
+    record = {"completion_per_min": table_to_json(table),
+              "source": f"vchain experiment calibrate: static allocations of 6 and 5 robots, {len(ok)} trials, "
+                        f"stable periods, deliveries per simulated minute"}
+    (out / "calibration.json").write_text(json.dumps(record, indent=1))
+
+
+def run(args) -> int:
+    """`vchain experiment NAME` once its options are checked: the phases in order into args.out, the report after
+    each; 1 when a trial failed (later phases are then not run)."""
+    from tools.experiments import report
+
+    names = list(ORDER) if args.name == "all" else [args.name]
+    first = PHASES.get(names[0])
+    if first is not None and first.source is not None:
+        source_trials(first, args)   # fail early, before any work, if the earlier phase is missing
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.calibration is not None and args.calibration.resolve() != (args.out / "calibration.json").resolve():
+        shutil.copyfile(args.calibration, args.out / "calibration.json")
+    if args.name == "all":
+        args.source = None   # each phase starts from the one before it, in OUT
+    status = 0
+    failed_all: list[dict] = []
+    try:
+        for name in names:
+            phase = PHASES.get(name, CALIBRATE)
+            results = run_phase(phase, args)
+            failed = failures(results)
+            failed_all += failed
+            report.build(args.out, alpha=args.alpha)
+            if failed:
+                status = 1
+                break
+    except KeyboardInterrupt:
+        print(f"vchain experiment: interrupted; finished trials are kept under {args.out} "
+              f"(run again with --resume)", file=sys.stderr)
+        raise
+    for f in failed_all:
+        spec = f["spec"]
+        last = f["error"].strip().splitlines()[-1] if f["error"].strip() else "?"
+        print(f"FAILED {spec['experiment']}/{spec['group']}/trial {spec['trial']}: {last} "
+              f"(traceback: {Path(spec['out_dir']) / 'error.txt'})", file=sys.stderr)
+    if failed_all:
+        later = "; later phases were not run" if args.name == "all" and names[-1] != failed_all[-1]["spec"]["experiment"] else ""
+        print(f"vchain experiment: {len(failed_all)} trial(s) failed{later}", file=sys.stderr)
+    print(f"report: {args.out / 'report.md'}")
+    return status

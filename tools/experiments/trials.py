@@ -1,0 +1,514 @@
+"""One trial of an experiment, and many of them in parallel.
+
+A trial is described completely by a frozen `TrialSpec`; `run_trial(spec)` runs it (in this process with the
+in-process transport, or as real processes over Zenoh through `vchain run`) and writes into the spec's directory:
+
+- `result.json`   the summaries (stable period, convergence period, whole trial in bins, extra windows), final
+                  Q-tables, each robot's dedicated circuit, avoidances and arrivals per robot (over the whole
+                  trial, and over the traversals completed in the stable period: `avoidances_stable`,
+                  `arrivals_stable`), occupancy counts for completion-frequency estimates. Fully determined by
+                  the spec (no wall-clock data).
+- `timing.json`   wall-clock seconds of the trial.
+- `qtables/`      each learning robot's final Q-table (`<id>.json`, the project's Q-table format).
+- `events.msgpack.gz`  the world's event payloads in publish order, for re-analysis.
+- `error.txt`     the traceback, if the trial raised (and then no result.json).
+
+`run_trials(specs, jobs, desc)` runs many specs in a spawn-context process pool with a progress bar; failures are
+returned as {"spec", "error"} entries, never dropped.
+"""
+from __future__ import annotations
+
+import ctypes
+import gzip
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import traceback
+import zlib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, fields, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+import msgpack
+import numpy as np
+
+from world import protocol as wire
+
+RESULT_FILE = "result.json"
+ERROR_FILE = "error.txt"
+TIMING_FILE = "timing.json"
+EVENTS_FILE = "events.msgpack.gz"
+RESULT_VERSION = 1
+CONTROLLERS = ("vc", "random", "static")
+TRANSPORTS = ("inproc", "zenoh")
+
+
+class ResumeMismatch(ValueError):
+    """--resume found a finished trial whose spec differs from the one asked for now."""
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    experiment: str                          # e.g. "initial"
+    group: str                               # "vc" (the learning group A), "random" (R), "static" (S), ...
+    trial: int                               # index within the experiment
+    seed: int                                # world and agents (agents combine it with their id)
+    robot_ids: tuple[str, ...]
+    controller: str                          # "vc" | "random" | "static"
+    sim_seconds: float
+    stable_start: float                      # simulated seconds: the stable period is [stable_start, end]
+    out_dir: Path
+    circuits: tuple[int, ...] | None = None  # static: each robot's circuit, in robot_ids order
+    qtables_in: Path | None = None           # directory of <id>.json to start from; None: random Q-tables
+    qtables_out: Path | None = None          # where to save the final tables; None: out_dir/qtables
+    values: tuple[float, ...] | None = None  # task values at the start; None: the scenario's
+    bin_s: float = 300.0                     # width of the performance bins of the whole-trial summary
+    windows: tuple[tuple[str, float, float], ...] = ()   # extra named summaries (name, start s, end s)
+    transport: str = "inproc"
+    removed: str | None = None               # the robot left out relative to the source trial (bookkeeping)
+    source: str | None = None                # the trial whose Q-tables this one starts from (bookkeeping)
+    scenario: Path | None = None             # scenario TOML; None: the paper's
+
+    def __post_init__(self):
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.controller!r}")
+        if self.transport not in TRANSPORTS:
+            raise ValueError(f"unknown transport {self.transport!r}")
+        if not self.robot_ids or not all(wire.valid_robot_id(r) for r in self.robot_ids):
+            raise ValueError(f"bad robot ids {self.robot_ids!r}")
+        if self.controller == "static" and (self.circuits is None or len(self.circuits) != len(self.robot_ids)):
+            raise ValueError("a static trial needs one circuit per robot")
+        if not (self.sim_seconds > 0 and 0 <= self.stable_start < self.sim_seconds):
+            raise ValueError(f"need 0 <= stable_start < sim_seconds, got {self.stable_start}, {self.sim_seconds}")
+
+    @property
+    def qtables_dir(self) -> Path:
+        return Path(self.qtables_out) if self.qtables_out is not None else Path(self.out_dir) / "qtables"
+
+    @property
+    def name(self) -> str:
+        return f"{self.experiment}/{self.group}/trial {self.trial}"
+
+    def to_json(self) -> dict:
+        record = asdict(self)
+        for key in ("out_dir", "qtables_in", "qtables_out", "scenario"):
+            if record[key] is not None:
+                record[key] = str(record[key])
+        for key in ("robot_ids", "circuits", "values"):
+            if record[key] is not None:
+                record[key] = list(record[key])
+        record["windows"] = [list(w) for w in self.windows]
+        return record
+
+    @classmethod
+    def from_json(cls, record: dict) -> "TrialSpec":
+        known = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in record.items() if k in known}
+        for key in ("out_dir", "qtables_in", "qtables_out", "scenario"):
+            if kw.get(key) is not None:
+                kw[key] = Path(kw[key])
+        for key in ("robot_ids", "circuits", "values"):
+            if kw.get(key) is not None:
+                kw[key] = tuple(kw[key])
+        kw["windows"] = tuple((str(n), float(a), float(b)) for n, a, b in kw.get("windows", ()))
+        return cls(**kw)
+
+
+def trial_seed(base_seed: int, experiment: str, trial: int) -> int:
+    """A 31-bit seed from the base seed, the experiment's name (and group, e.g. 'initial:random') and the index."""
+    entropy = [int(base_seed) % (1 << 63), zlib.crc32(experiment.encode()), int(trial)]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint32)[0] >> 1)
+
+
+# ---------------------------------------------------------------- one trial
+def run_trial(spec: TrialSpec) -> dict:
+    """Run one trial, write its files (see the module docstring) and return the result record."""
+    out = Path(spec.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in (RESULT_FILE, ERROR_FILE):
+        (out / stale).unlink(missing_ok=True)
+    if spec.controller == "vc":
+        spec.qtables_dir.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    scenario = _scenario(spec)
+    if spec.transport == "inproc":
+        payloads, avoidances, tallies = _run_inproc(spec, scenario)
+    else:
+        payloads, avoidances, tallies = _run_zenoh(spec)
+    events = [wire.decode(p) for p in payloads]
+    result = build_result(spec, scenario, events, avoidances, tallies)
+    with open(out / EVENTS_FILE, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+        f.write(msgpack.packb(payloads, use_bin_type=True))
+    _write_json(out / TIMING_FILE, {"wall_seconds": time.monotonic() - started, "transport": spec.transport})
+    _write_json(out / RESULT_FILE, result)
+    return result
+
+
+def _scenario(spec: TrialSpec):
+    from world.protocol.scenario import load, validate
+
+    scenario = load(spec.scenario)
+    if spec.values is not None:
+        scenario = validate(scenario.with_values(tuple(float(v) for v in spec.values)))
+    return scenario
+
+
+def _agent_options(spec: TrialSpec) -> list:
+    from robot_agent.node import AgentOptions
+
+    circuits = spec.circuits or (1,) * len(spec.robot_ids)
+    learning = spec.controller == "vc"
+    return [AgentOptions(robot_id=r, controller=spec.controller, circuit=c, seed=spec.seed,
+                         qtable=None if spec.qtables_in is None else Path(spec.qtables_in) / f"{r}.json",
+                         save_qtable=spec.qtables_dir / f"{r}.json" if learning else None)
+            for r, c in zip(spec.robot_ids, circuits)]
+
+
+Tallies = dict[str, list[tuple[int, int]]]   # robot -> (stamp_ns, avoidances so far) at each of its decisions
+
+
+def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int], Tallies]:
+    from tools.run.inproc import run_inproc
+
+    prefix = f"{wire.DEFAULT_NAMESPACE}/world/event/"
+    payloads: list[bytes] = []
+    tallies: Tallies = {}
+
+    def on_message(key: str, msg) -> None:
+        if key.startswith(prefix):
+            payloads.append(wire.encode(msg))
+        elif key.endswith("/status"):
+            tallies.setdefault(msg.robot_id, []).append((msg.stamp_ns, msg.avoidances))
+
+    result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, on_message=on_message)
+    avoidances = {rid: int(agent.tally.avoidances) for rid, agent in result.agents.items()}
+    return payloads, avoidances, tallies
+
+
+def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int], Tallies]:
+    """The same trial as real processes: `vchain run --transport zenoh ... --record`, then read its recording."""
+    from tools.recording.reader import read_recording
+
+    runs = Path(spec.out_dir) / "zenoh"
+    runs.mkdir(exist_ok=True)
+    argv = [sys.executable, "-m", "tools", "run", "--transport", "zenoh", "--ids", ",".join(spec.robot_ids),
+            "--seed", str(spec.seed), "--sim-seconds", repr(float(spec.sim_seconds)),
+            "--controller", spec.controller, "--save-qtables", str(spec.qtables_dir), "--record",
+            "--out", str(runs), "--namespace", f"exp_{os.getpid()}_{spec.trial}"]
+    if spec.qtables_in is not None:
+        argv += ["--qtables", str(spec.qtables_in)]
+    if spec.values is not None:
+        argv += ["--values", ",".join(repr(float(v)) for v in spec.values)]
+    if spec.scenario is not None:
+        argv += ["--scenario", str(spec.scenario)]
+    if spec.controller == "static":
+        circuits = list(spec.circuits)
+        if circuits != sorted(circuits):
+            raise ValueError("over zenoh, static circuits must be in robot order (high-value circuit first)")
+        argv += ["--allocation", ":".join(str(circuits.count(c)) for c in range(1, max(circuits) + 1))]
+        if max(circuits) < 2:
+            argv[-1] += ":0"
+    log_path = Path(spec.out_dir) / "zenoh-run.log"
+    with open(log_path, "wb") as log:
+        child = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        try:
+            status = child.wait()
+        except BaseException:   # Ctrl-C: let `vchain run` stop its world and robots in order
+            child.send_signal(signal.SIGINT)
+            try:
+                child.wait(30.0)
+            except subprocess.TimeoutExpired:
+                child.terminate()
+                child.wait()
+            raise
+    text = log_path.read_text(errors="replace")
+    if status != 0:
+        tail = "\n".join(text.strip().splitlines()[-5:])
+        raise RuntimeError(f"vchain run exited with status {status}:\n{tail}")
+    run_dir = next((Path(line.split(":", 1)[1].strip()) for line in text.splitlines()
+                    if line.startswith("run directory:")), None)
+    if run_dir is None or not (run_dir / "run.mcap").is_file():
+        raise RuntimeError(f"vchain run did not report a run directory with a recording (log: {log_path})")
+    payloads: list[bytes] = []
+    avoidances: dict[str, int] = {}
+    tallies: Tallies = {}
+    for topic, _, payload in read_recording(run_dir / "run.mcap"):
+        if "/world/event/" in topic:
+            payloads.append(bytes(payload))
+        elif topic.endswith("/status"):
+            try:
+                status_msg = wire.decode(payload, wire.AgentStatus)
+            except wire.ProtocolError:
+                continue
+            avoidances[status_msg.robot_id] = status_msg.avoidances
+            tallies.setdefault(status_msg.robot_id, []).append((status_msg.stamp_ns, status_msg.avoidances))
+    (run_dir / "run.mcap").unlink()   # sensor data of hours is gigabytes; the events are kept in EVENTS_FILE
+    return payloads, avoidances, tallies
+
+
+# ---------------------------------------------------------------- the record
+def build_result(spec: TrialSpec, scenario, events: list, avoidances: dict[str, int],
+                 tallies: Tallies | None = None) -> dict:
+    from robot_agent.agent import actions_of
+    from robot_agent.policies import load_qtable
+    from tools.analysis.states import summarize
+    from tools.experiments.allocation import occupancy
+
+    actions = actions_of(scenario)
+    values = tuple(scenario.referee.circuit_values)
+    high = 1 + int(np.argmax(values))
+    stable = summarize(events, start_s=spec.stable_start, bin_s=spec.bin_s)
+    convergence = summarize(events, start_s=0.0, end_s=spec.stable_start, bin_s=spec.bin_s)
+    whole = summarize(events, bin_s=spec.bin_s)
+    windows = {name: summarize(events, start_s=a, end_s=b, bin_s=spec.bin_s).to_json()
+               for name, a, b in spec.windows}
+    stable_ns = int(spec.stable_start * 1_000_000_000)
+    arrivals = {r: {"pickups": 0, "deliveries": 0} for r in spec.robot_ids}
+    arrivals_stable = {r: {"pickups": 0, "deliveries": 0} for r in spec.robot_ids}
+    last_circuit: dict[str, int] = {}
+    for e in events:
+        if isinstance(e, wire.ArrivalEvent):
+            kind = "deliveries" if e.delivery else "pickups"
+            arrivals.setdefault(e.robot_id, {"pickups": 0, "deliveries": 0})[kind] += 1
+            if e.stamp_ns >= stable_ns:
+                arrivals_stable.setdefault(e.robot_id, {"pickups": 0, "deliveries": 0})[kind] += 1
+            last_circuit[e.robot_id] = e.circuit
+    qtables, dedicated = {}, {}
+    for i, rid in enumerate(spec.robot_ids):
+        start_q = load_qtable(Path(spec.qtables_in) / f"{rid}.json", actions) if spec.qtables_in else None
+        end_q = None
+        if spec.controller == "vc":
+            end_q = load_qtable(spec.qtables_dir / f"{rid}.json", actions)
+            qtables[rid] = end_q.tolist()
+        dedicated[rid] = {
+            "greedy_circuit": greedy_circuit(end_q, actions) if end_q is not None else
+            (spec.circuits[i] if spec.controller == "static" else None),
+            "greedy_circuit_at_start": greedy_circuit(start_q, actions) if start_q is not None else None,
+            "greedy_policy": greedy_policy(end_q, actions) if end_q is not None else None,
+            "greedy_policy_at_start": greedy_policy(start_q, actions) if start_q is not None else None,
+            "q_source": source_values(end_q, actions) if end_q is not None else None,
+            "last_circuit": last_circuit.get(rid),
+        }
+    return {
+        "version": RESULT_VERSION,
+        "spec": spec.to_json(),
+        "values": list(values),
+        "high_circuit": high,
+        "stable": stable.to_json(),
+        "convergence": convergence.to_json(),
+        "whole": whole.to_json(),
+        "windows": windows,
+        "qtables": qtables,
+        "actions": [a.name for a in actions],
+        "dedicated": dedicated,
+        "avoidances": {r: int(avoidances.get(r, 0)) for r in spec.robot_ids},
+        "arrivals": arrivals,
+        "avoidances_stable": None if tallies is None else
+        {r: avoidances_between_decisions(tallies.get(r, []), stable_ns) for r in spec.robot_ids},
+        "arrivals_stable": arrivals_stable,
+        "occupancy_stable": occupancy(events, start_s=spec.stable_start),
+    }
+
+
+def avoidances_between_decisions(tally: list[tuple[int, int]], start_ns: int) -> int:
+    """Avoidances during the traversals that ended at or after start_ns, up to the robot's last decision.
+
+    `tally` is the robot's (stamp_ns, avoidances so far) at each decision (its status messages, one per arrival and
+    one at the start). A traversal runs from one decision to the next, so the traversals ending at or after
+    start_ns begin at the last decision before it; the count there is subtracted from the count at the last
+    decision. The avoidances of the unfinished last traversal are left out, as its arrival is.
+    """
+    if not tally:
+        return 0
+    before = [count for stamp, count in tally if stamp < start_ns]
+    return int(tally[-1][1] - (before[-1] if before else 0))
+
+
+def greedy_circuit(q: np.ndarray | None, actions) -> int | None:
+    """The circuit of the greedy action when not carrying: argmax over the applicable (source) actions of Q[0]."""
+    if q is None:
+        return None
+    sources = [a for a in actions if a.role == "source"]
+    return max(sources, key=lambda a: (q[0, a.index], -a.index)).circuit
+
+
+def greedy_policy(q: np.ndarray | None, actions) -> str | None:
+    """'s->k': the circuit of the greedy source action (not carrying) and of the greedy sink action (carrying).
+
+    With the paper's one-bit state a policy may pick up on one circuit and deliver on the other ('2->1').
+    """
+    if q is None:
+        return None
+    def best(role: str, state: int) -> int:
+        return max((a for a in actions if a.role == role), key=lambda a: (q[state, a.index], -a.index)).circuit
+    return f"{best('source', 0)}->{best('sink', 1)}"
+
+
+def source_values(q: np.ndarray, actions) -> dict[str, float]:
+    """Q[not carrying, approach source n] per circuit n."""
+    return {str(a.circuit): float(q[0, a.index]) for a in actions if a.role == "source"}
+
+
+def _write_json(path: Path, record) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(record, indent=1))
+    tmp.replace(path)
+
+
+def load_result(trial_dir: Path) -> dict | None:
+    path = Path(trial_dir) / RESULT_FILE
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except ValueError:
+        return None
+
+
+def load_events(trial_dir: Path) -> list:
+    with gzip.open(Path(trial_dir) / EVENTS_FILE, "rb") as f:
+        return [wire.decode(p) for p in msgpack.unpackb(f.read(), raw=False)]
+
+
+# ---------------------------------------------------------------- many trials
+def _run_one(spec: TrialSpec) -> dict:
+    """Worker entry: a result, or the traceback (also written to the trial's error.txt)."""
+    try:
+        return run_trial(spec)
+    except Exception:
+        return _failure(spec, traceback.format_exc())
+
+
+def _failure(spec: TrialSpec, text: str) -> dict:
+    try:
+        Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(spec.out_dir) / ERROR_FILE).write_text(text)
+    except OSError:
+        pass
+    return {"spec": spec.to_json(), "error": text}
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    # Ctrl-C reaches the whole process group: the parent alone decides, and terminates the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGTERM this worker when the batch process dies, so a killed batch leaves no orphans."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):   # not Linux: orphans finish their trial and exit
+        pass
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def finished_result(spec: TrialSpec) -> dict | None:
+    """The stored result of this spec, if the trial finished before; a different stored spec is an error."""
+    result = load_result(spec.out_dir)
+    if result is None:
+        return None
+    if _comparable(result.get("spec") or {}) != _comparable(json.loads(json.dumps(spec.to_json()))):
+        raise ResumeMismatch(f"{spec.out_dir} holds a finished trial with other settings "
+                             f"(seed, duration, robots or inputs differ); use another --out or drop --resume")
+    return result
+
+
+_PATH_FIELDS = ("out_dir", "qtables_in", "qtables_out", "source")
+
+
+def _comparable(record: dict) -> dict:
+    """A stored spec without its paths, so that a moved or differently spelt --out still resumes."""
+    return {k: v for k, v in record.items() if k not in _PATH_FIELDS}
+
+
+def failures(results: list[dict]) -> list[dict]:
+    return [r for r in results if "error" in r]
+
+
+def run_trials(specs: list[TrialSpec], jobs: int | None = None, desc: str = "trials",
+               resume: bool = False) -> list[dict]:
+    """Run the specs, `jobs` at a time in spawn-context worker processes; results in spec order.
+
+    A failed trial comes back as {"spec", "error"} (its traceback also in its error.txt). With `resume`, a trial
+    whose result.json exists is not run again. On Ctrl-C the running trials are stopped and the finished ones'
+    files stay.
+    """
+    from tools.run.progress import progress_bar
+
+    jobs = max(1, jobs or os.cpu_count() or 1)
+    results: list[dict | None] = [None] * len(specs)
+    if resume:
+        for i, spec in enumerate(specs):
+            results[i] = finished_result(spec)
+    todo = [i for i, r in enumerate(results) if r is None]
+    with progress_bar(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="trial") as bar:
+        def done(i: int, result: dict) -> None:
+            results[i] = result
+            bar.update(1)
+            failed = sum(1 for r in results if r is not None and "error" in r)
+            if failed:
+                bar.set_postfix_str(f"{failed} failed")
+
+        if jobs == 1 or len(todo) <= 1:
+            for i in todo:
+                done(i, _run_one(specs[i]))
+        else:
+            _run_pool(specs, todo, jobs, done)
+    return results   # type: ignore[return-value]
+
+
+def _run_pool(specs, todo, jobs, done) -> None:
+    # SIGTERM stops a batch like Ctrl-C does: finished trials stay, running ones are terminated.
+    previous = signal.signal(signal.SIGTERM, _interrupt) if _in_main_thread() else None
+    try:
+        _run_in_pool(specs, todo, jobs, done)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _run_in_pool(specs, todo, jobs, done) -> None:
+    executor = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=get_context("spawn"),
+                                   initializer=_worker_init)
+    futures = {executor.submit(_run_one, specs[i]): i for i in todo}
+    try:
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                i = futures[future]
+                try:
+                    done(i, future.result())
+                except BrokenProcessPool as exc:
+                    done(i, _failure(specs[i], f"the worker process running this trial died: {exc!r}\n"))
+                except Exception:
+                    done(i, _failure(specs[i], traceback.format_exc()))
+    except BaseException:   # Ctrl-C: cancel what has not started, stop what runs; finished files stay
+        for future in futures:
+            future.cancel()
+        for process in list(getattr(executor, "_processes", {}).values()):
+            if process.is_alive():
+                process.terminate()
+        executor.shutdown(wait=True, cancel_futures=True)
+        raise
+    executor.shutdown(wait=True)
+
+
+def with_dir(spec: TrialSpec, out_dir: Path) -> TrialSpec:
+    return replace(spec, out_dir=Path(out_dir))

@@ -1,0 +1,343 @@
+"""Spawning runs: the world, N agents and the recorder as OS processes (`vchain run`), N agents alone
+(`vchain agents`), or the same cores in this process (`vchain run --transport inproc`); the summary at the end."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tools.analysis.states import format_table, summarize
+from tools.errors import InputError
+from world import protocol as wire
+from world.protocol.session import open_session, session_config
+
+_AGENT_GRACE_SECONDS = 10.0
+
+
+def group_ids(args, count: int) -> list[str]:
+    if args.ids:
+        return args.ids
+    return [wire.robot_id_of(args.first_index + i) for i in range(count)]
+
+
+@dataclass(frozen=True)
+class RunConfigs:
+    """The --zenoh-config file each process of a run gets (None: Zenoh's defaults)."""
+    world: Path | None
+    recorder: Path | None
+    operator: Path | None       # the spawner's own session
+    agents: dict[str, Path | None]
+
+
+def run_configs(args, run_dir: Path, robot_ids: list[str]) -> RunConfigs:
+    """With --secure, fresh logins and the world's access control; else --zenoh-config (if any) for everyone."""
+    if not args.secure:
+        return RunConfigs(args.zenoh_config, args.zenoh_config, args.zenoh_config,
+                          {r: args.zenoh_config for r in robot_ids})
+    from tools.run.security import OPERATOR_USER, RECORDER_USER, write_secure_run
+
+    secure = write_secure_run(run_dir, wire.Keys(args.namespace), robot_ids, base=args.zenoh_config)
+    logins = secure.client_configs
+    return RunConfigs(secure.world_config, logins[RECORDER_USER], logins[OPERATOR_USER],
+                      {r: logins[r] for r in robot_ids})
+
+
+def allocation_circuits(allocation: str | None, robots: int, circuits: int = 2) -> list[int]:
+    """The circuit of each robot index for a static allocation such as '3:3' (high-value circuit first)."""
+    if allocation is None:
+        counts = [robots // circuits + (1 if c < robots % circuits else 0) for c in range(circuits)]
+    else:
+        try:
+            counts = [int(part) for part in allocation.split(":")]
+        except ValueError:
+            raise InputError(f"--allocation: expected counts such as 3:3, got {allocation!r}") from None
+        if len(counts) != circuits or any(c < 0 for c in counts) or sum(counts) != robots:
+            raise InputError(f"--allocation {allocation} does not split {robots} robots over {circuits} circuits")
+    return [c + 1 for c, n in enumerate(counts) for _ in range(n)]
+
+
+def _python(*args: str) -> list[str]:
+    return [sys.executable, "-m", "tools", *args]
+
+
+def agent_argv(robot_id: str, circuit: int, args, connect: list[str], zenoh_config: Path | None = None) -> list[str]:
+    argv = _python("agent", "--id", robot_id, "--controller", args.controller, "--circuit", str(circuit),
+                   "--seed", str(args.seed), "--namespace", args.namespace, "--wait", str(args.wait))
+    argv += _config_args(zenoh_config)   # a file name only: credentials never go on a command line `ps` shows
+    for ep in connect:
+        argv += ["--connect", ep]
+    if args.qtables is not None:
+        argv += ["--qtable", str(args.qtables / f"{robot_id}.json")]
+    if args.save_qtables is not None:
+        argv += ["--save-qtable", str(args.save_qtables / f"{robot_id}.json")]
+    return argv
+
+
+def check_qtable_dirs(args, robot_ids: list[str]) -> None:
+    if args.qtables is not None:
+        missing = [r for r in robot_ids if not (args.qtables / f"{r}.json").is_file()]
+        if not args.qtables.is_dir() or missing:
+            raise InputError(f"--qtables {args.qtables}: no Q-table for {', '.join(missing) or 'any robot'}")
+    if args.save_qtables is not None:
+        args.save_qtables.mkdir(parents=True, exist_ok=True)
+
+
+class ProcessGroup:
+    """Child processes in their own sessions, so a terminal Ctrl-C reaches only us and we stop them in order."""
+
+    def __init__(self, log_dir: Path | None):
+        self.log_dir = log_dir
+        self.children: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        out = open(self.log_dir / f"{name}.log", "wb") if self.log_dir else None
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        child = subprocess.Popen(argv, stdout=out or None, stderr=subprocess.STDOUT if out else None,
+                                 stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+        if out:
+            out.close()
+        self.children[name] = child
+        return child
+
+    def signal(self, name: str, sig: int) -> None:
+        child = self.children.get(name)
+        if child is not None and child.poll() is None:
+            child.send_signal(sig)
+
+    def wait(self, names: list[str], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for name in names:
+            child = self.children.get(name)
+            if child is None:
+                continue
+            try:
+                child.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.terminate()
+                try:
+                    child.wait(3.0)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+                    child.wait()
+
+    def stop_all(self) -> None:
+        for name in list(self.children):
+            self.signal(name, signal.SIGTERM)
+        self.wait(list(self.children), 5.0)
+
+
+def _world_argv(args, listen: list[str], seconds: float, zenoh_config: Path | None) -> list[str]:
+    argv = _python("world", "--robots", str(args.robots), "--seed", str(args.seed), "--clock", args.clock,
+                   "--speed", str(args.speed), "--sim-seconds", str(seconds), "--namespace", args.namespace)
+    argv += _config_args(zenoh_config)
+    for ep in listen:
+        argv += ["--listen", ep]
+    for ep in args.connect or []:
+        argv += ["--connect", ep]
+    if args.scenario is not None:
+        argv += ["--scenario", str(args.scenario)]
+    if args.values is not None:
+        argv += ["--values", ",".join(f"{v:g}" for v in args.values)]
+    if args.record:
+        argv += ["--wait-recorder"]
+    return argv
+
+
+class Monitor:
+    """The spawner's own view: world events and progress, for the progress bar and the summary."""
+
+    def __init__(self, keys: wire.Keys):
+        self.keys = keys
+        self.events: list = []
+        self.progress: wire.Progress | None = None
+        self.lock = threading.Lock()
+
+    def on_event(self, sample) -> None:
+        try:
+            msg = wire.decode(sample.payload.to_bytes())
+        except wire.ProtocolError:
+            return
+        with self.lock:
+            self.events.append(msg)
+
+    def on_progress(self, sample) -> None:
+        try:
+            self.progress = wire.decode(sample.payload.to_bytes(), wire.Progress)
+        except wire.ProtocolError:
+            pass
+
+
+def _wait_for_token(session, key: str, child: subprocess.Popen, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if child.poll() is not None:
+            raise InputError(f"the process that should offer {key} exited with status {child.returncode}")
+        if any(reply.ok is not None for reply in session.liveliness().get(key, timeout=0.5)):
+            return
+        time.sleep(0.05)
+    raise InputError(f"nothing offered {key} within {timeout:.0f} s")
+
+
+def wait_for_listener(child: subprocess.Popen, endpoint: str, log: Path, timeout: float = 30.0) -> None:
+    """Until the world accepts connections; if it dies first, say why in one line."""
+    host, _, port = endpoint.partition("/")[2].rpartition(":")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if child.poll() is not None:
+            lines = log.read_text(errors="replace").strip().splitlines() if log.exists() else []
+            raise InputError(f"the world exited with status {child.returncode}: "
+                             f"{lines[-1] if lines else 'no output'} (log: {log})")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=0.5).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise InputError(f"the world did not listen on {endpoint} within {timeout:.0f} s (log: {log})")
+
+
+def _progress_bar(monitor: Monitor, world: subprocess.Popen, seconds: float, stop: threading.Event) -> None:
+    from tools.run.progress import move_to, progress_bar
+
+    with progress_bar(total=round(seconds), unit="sim s", desc="simulating", smoothing=0.1) as bar:
+        while world.poll() is None:
+            progress = monitor.progress
+            if progress is not None:
+                phase = "stopping" if stop.is_set() else progress.phase
+                move_to(bar, round(progress.stamp_ns / 1e9), f"{progress.robots} robots, {phase}")
+            elif stop.is_set():
+                bar.set_postfix_str("stopping", refresh=False)
+            time.sleep(0.2)
+        progress = monitor.progress
+        if progress is not None:
+            move_to(bar, round(progress.stamp_ns / 1e9), f"{progress.robots} robots, {progress.phase}")
+
+
+def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: float, run_dir: Path,
+                  listen: list[str], stop: threading.Event) -> int:
+    """`vchain run` over Zenoh: the world listening on `listen`, the recorder (with args.record) and one agent
+    process per robot, logs in run_dir/logs; until the world ends or `stop` is set. Returns the exit status."""
+    connect = [ep.replace("0.0.0.0", "127.0.0.1") for ep in listen[:1]]
+    configs = run_configs(args, run_dir, robot_ids)
+    group = ProcessGroup(run_dir / "logs")
+    keys = wire.Keys(args.namespace)
+    monitor = Monitor(keys)
+    try:
+        world = group.start("world", _world_argv(args, listen, seconds, configs.world))
+        wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
+        with open_session(session_config("client", connect=connect, config_file=configs.operator), 15.0) as session:
+            session.declare_subscriber(keys.all_events, monitor.on_event)
+            session.declare_subscriber(keys.progress, monitor.on_progress)
+            _wait_for_token(session, keys.alive_world, world, 15.0)
+            recording = run_dir / "run.mcap"
+            if args.record:
+                group.start("recorder", _python("record", "-o", str(recording), "--namespace", args.namespace,
+                                                "--connect", connect[0],
+                                                *_config_args(configs.recorder)))
+            print(f"world pid {world.pid} listening on {', '.join(listen)} (namespace {args.namespace})",
+                  file=sys.stderr)
+            if args.secure:
+                print(f"secure run: logins in {configs.world.parent}; change task values with vchain set-values "
+                      f"... --connect {connect[0]} --namespace {args.namespace} --zenoh-config {configs.operator}",
+                      file=sys.stderr)
+            for robot_id, circuit in zip(robot_ids, circuits):
+                child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect, configs.agents[robot_id]))
+                print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
+            print("kill -9 a robot's pid to make it break down; Ctrl-C stops the run", file=sys.stderr)
+            watcher = threading.Thread(target=_forward_stop, args=(stop, group), daemon=True)
+            watcher.start()
+            _progress_bar(monitor, world, seconds, stop)
+            group.wait(robot_ids, _AGENT_GRACE_SECONDS)
+            group.signal("recorder", signal.SIGINT)
+            group.wait(["recorder"], 30.0)
+    finally:
+        group.stop_all()
+    return _report(monitor, run_dir, recording if args.record else None, world.returncode)
+
+
+def run_in_process(args, robot_ids: list[str], circuits: list[int], seconds: float, run_dir: Path,
+                   scenario) -> int:
+    """`vchain run --transport inproc`: the same world and agent cores in this process, recorded to
+    run_dir/run.mcap with args.record; the summary at the end. Returns the exit status."""
+    from robot_agent.node import AgentOptions
+    from tools.recording.recorder import RecordingWriter, world_config_payload
+    from tools.run.inproc import run_inproc
+    from tools.run.progress import move_to, progress_bar
+
+    options = [AgentOptions(robot_id=r, controller=args.controller, circuit=c, seed=args.seed,
+                            qtable=None if args.qtables is None else args.qtables / f"{r}.json",
+                            save_qtable=args.save_qtables / f"{r}.json")
+               for r, c in zip(robot_ids, circuits)]
+    monitor = Monitor(wire.Keys(args.namespace))
+    recording = run_dir / "run.mcap" if args.record else None
+    writer = RecordingWriter(recording, metadata={"namespace": args.namespace}) if recording else None
+    if writer is not None:   # first, as the recorder writes the world's config reply over Zenoh
+        writer.write(wire.Keys(args.namespace).config, world_config_payload(scenario))
+    events_prefix = f"{args.namespace}/world/event/"
+
+    def on_message(key: str, msg) -> None:
+        if key.startswith(events_prefix):
+            monitor.events.append(msg)
+
+    with progress_bar(total=round(seconds), unit="sim s", desc="simulating (inproc)") as bar:
+        def on_tick(loop) -> None:
+            if loop.world.tick % 50 == 0:
+                move_to(bar, round(loop.world.stamp_ns / 1e9))
+        try:
+            run_inproc(scenario, options, args.seed, seconds, args.namespace,
+                       writer.write if writer is not None else None, on_tick, on_message)
+        finally:
+            if writer is not None:
+                writer.finish()
+        move_to(bar, bar.total)
+    return _report(monitor, run_dir, recording, 0)
+
+
+def _config_args(zenoh_config: Path | None) -> list[str]:
+    return [] if zenoh_config is None else ["--zenoh-config", str(zenoh_config)]
+
+
+def _forward_stop(stop: threading.Event, group: ProcessGroup) -> None:
+    stop.wait()
+    group.signal("world", signal.SIGINT)
+
+
+def _report(monitor: Monitor, run_dir: Path, recording: Path | None, world_status: int | None) -> int:
+    with monitor.lock:
+        events = list(monitor.events)
+    summary = summarize(events)
+    (run_dir / "summary.json").write_text(json.dumps(summary.to_json(), indent=1))
+    print(format_table(summary))
+    if recording is not None:
+        print(f"recording: {recording}")
+    print(f"run directory: {run_dir}")
+    if world_status not in (0, None):
+        print(f"the world exited with status {world_status}; see {run_dir / 'logs' / 'world.log'}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def run_agents(args, robot_ids: list[str], circuits: list[int], configs: dict[str, Path | None],
+               stop: threading.Event) -> int:
+    """`vchain agents`: one agent process per robot (with its --zenoh-config file in `configs`) until all have
+    ended or `stop` is set; 1 when one of them failed."""
+    connect = args.connect or []   # none given: each agent takes its file's endpoints, or the default
+    group = ProcessGroup(args.logs)
+    try:
+        for robot_id, circuit in zip(robot_ids, circuits):
+            child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect, configs[robot_id]))
+            print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
+        while not stop.is_set() and any(c.poll() is None for c in group.children.values()):
+            stop.wait(0.2)
+    finally:
+        group.stop_all()
+    failed = {n: c.returncode for n, c in group.children.items() if c.returncode not in (0, -signal.SIGTERM)}
+    for name, status in failed.items():
+        print(f"agent {name} exited with status {status}", file=sys.stderr)
+    return 1 if failed else 0
