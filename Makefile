@@ -18,11 +18,17 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/vchain run --robots 6 --sim-hours 1 --out runs
 
+# Lint (ruff), the import contracts (lint-imports, pyproject.toml) and the type check (mypy over world/ and
+# robot_agent/), then the tests. mypy takes about ten seconds, so it runs beside pytest and speaks only if it fails.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/ruff check --quiet .
+	$(BIN)/lint-imports --no-logo --no-cache
+	@$(BIN)/mypy > .mypy.log 2>&1 & mypy=$$!; \
+	$(BIN)/python -m pytest -q; status=$$?; \
+	if ! wait $$mypy; then cat .mypy.log; status=1; fi; rm -f .mypy.log; exit $$status
 
 bench: $(STAMP)
 	$(BIN)/vchain bench
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache

@@ -153,7 +153,7 @@ class LockstepLoop:
 
     def advance(self) -> Outbox:
         """Step the world with the commands gathered for this tick and send out the next tick."""
-        events = [(self.keys.event("arrival"), e) for e in self.world.step(self.commands)]
+        events: Outbox = [(self.keys.event("arrival"), e) for e in self.world.step(self.commands)]
         if not self.lockstep:
             self.commands = {rid: c for rid, c in self.commands.items() if rid in self.world.targets}
         else:

@@ -149,7 +149,8 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
         session.declare_subscriber(keys.all_cmds, inbox.on_command)
         session.liveliness().declare_subscriber(keys.alive_robots, inbox.on_robot_liveliness, history=True)
         session.liveliness().declare_subscriber(keys.alive_recorder, inbox.on_recorder_liveliness, history=True)
-        config_reply = wire.encode(wire.WorldConfig(options.scenario.to_dict(), options.scenario.referee.circuit_values))
+        config_reply = wire.encode(wire.WorldConfig(options.scenario.to_dict(),
+                                                    options.scenario.referee.circuit_values))
         session.declare_queryable(keys.config, lambda q: q.reply(keys.config, config_reply))
         session.declare_queryable(keys.set_values, inbox.on_set_values)
         token = session.liveliness().declare_token(keys.alive_world)

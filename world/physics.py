@@ -30,7 +30,7 @@ def _clamp(value: float, limit: float) -> float:
 def wall_segments(scenario: Scenario) -> list[tuple[float, float, float, float]]:
     w, h = scenario.arena.width, scenario.arena.height
     border = [(0.0, 0.0, w, 0.0), (w, 0.0, w, h), (w, h, 0.0, h), (0.0, h, 0.0, 0.0)]
-    return border + [tuple(wall) for wall in scenario.arena.walls]
+    return border + [tuple(wall) for wall in scenario.arena.walls]   # type: ignore[misc]  # walls are 4-tuples
 
 
 class Physics:
@@ -47,7 +47,7 @@ class Physics:
             self.space.add(wall)
         self._fast = _chipmunk is not None and hasattr(self.space, "_space")
         self._cached_ids: list[str] | None = None   # the ids whose poses _cached_poses holds, in order
-        self._cached_poses: np.ndarray | None = None
+        self._cached_poses: np.ndarray = None   # type: ignore[assignment]  # read only once _cached_ids is set
         self._cached_rows: list[tuple[float, float, float]] = []   # the same poses as Python floats
         self._handles: list = []                      # their bodies' Chipmunk handles (fast path)
 
@@ -88,7 +88,7 @@ class Physics:
         """x, y, heading of each body, one flat list."""
         if self._fast:
             get_position, get_angle = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetAngle
-            values = []
+            values: list[float] = []
             for body in bodies:
                 handle = body._body
                 p = get_position(handle)
@@ -142,7 +142,7 @@ class Physics:
                 for _ in range(substeps):
                     step(handle, sub_dt)
             get_position, get_angle = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetAngle
-            poses = []
+            poses: list[float] = []
             for handle in handles:
                 p, angle = get_position(handle), get_angle(handle)
                 if angle > math.pi or angle < -math.pi:

@@ -176,10 +176,10 @@ class SensorModel:
                                  float(self.beam_angles[0]) / step])
         self._body_half = np.array(self.body_half_extents)
         # inner walls: closed axis-aligned rectangles (blocks), and loose segments
-        rectangles, loose = axis_rectangles(self.inner_wall_segments)
+        rectangles, loose_segments = axis_rectangles(self.inner_wall_segments)
         blocks = np.array(rectangles, dtype=np.float64).reshape(-1, 4)
         self._blocks = blocks                                          # x_min, y_min, x_max, y_max
-        loose = np.array(loose, dtype=np.float64).reshape(-1, 4)
+        loose = np.array(loose_segments, dtype=np.float64).reshape(-1, 4)
         self._loose = np.ascontiguousarray(np.column_stack([loose[:, :2], loose[:, 2:] - loose[:, :2]]))
         # sight-line occluders: blocks and loose walls (walls as rectangles of zero width), and the arena walls
         self._inner_occluders = _Occluders(*self._occluders(blocks, loose))
@@ -244,7 +244,7 @@ class SensorModel:
         geometry = _Geometry(self, poses)
         ranges = self._laser(geometry, rng) if laser else None
         beacons, blobs = self._sightings(geometry, laser)
-        return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)
+        return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)   # type: ignore[arg-type]  # None: no laser
 
     # -- laser ------------------------------------------------------------------------------------
 
@@ -271,8 +271,8 @@ class SensorModel:
     def _sightings(self, g: _Geometry, with_beacons: bool):
         """(beacons or None, blobs) per robot. Every sight line of both finders is checked in one pass."""
         n = g.n
-        beacons = [[] for _ in range(n)] if with_beacons else None
-        blobs = [[] for _ in range(n)]
+        beacons: list[list] | None = [[] for _ in range(n)] if with_beacons else None
+        blobs: list[list] = [[] for _ in range(n)]
         if n == 0:
             return beacons, blobs
         layout = self._layout(n)
@@ -297,5 +297,5 @@ class SensorModel:
             if other < 0:     # another robot: (bearing, range, size in pixels)
                 blobs[i].append((b, r, max(2.0 * atan2(half_width, r) * scale, 1.0)))
             else:             # a beacon: (id or -1, range, bearing)
-                beacons[i].append((float(ids[other]) if r <= id_range else -1.0, r, b))
+                beacons[i].append((float(ids[other]) if r <= id_range else -1.0, r, b))   # type: ignore[index]
         return beacons, blobs

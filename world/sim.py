@@ -140,9 +140,8 @@ class World:
         stalled = self.stalled
         observations = {}
         for row, robot_id in enumerate(ids):
-            arrival = arrivals.get(robot_id)
-            if arrival is not None:
-                arrival = (float(arrival.target), float(arrival.circuit), arrival.reward)
+            arrived = arrivals.get(robot_id)
+            arrival = None if arrived is None else (float(arrived.target), float(arrived.circuit), arrived.reward)
             observations[robot_id] = wire.Observation(
                 tick, stamp_ns, robot_id, odometry[row], ranges[row], tuple(beacons[row]), tuple(blobs[row]),
                 stalled[robot_id], carrying[robot_id], arrival, final)
@@ -160,7 +159,7 @@ class World:
             frame.laser_ranges.flags.writeable = False   # as a decoded observation's: agents share these rows
             rows = list(frame.laser_ranges)   # one view per robot, made once per scan
             self._last_scan = (list(ids), rows, frame.beacons)
-        _, rows, beacons = self._last_scan
+        _, rows, beacons = self._last_scan   # type: ignore[misc]  # set above on the first tick
         return rows, beacons, frame.blobs
 
     def _odometry_poses(self, poses: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:

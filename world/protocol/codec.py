@@ -39,14 +39,14 @@ def _pack(body: dict) -> bytes:
     return packer.pack(body)
 
 
-def _encode_general(msg: Any, cls: type) -> bytes:
+def _encode_general(msg: Any, cls: Any) -> bytes:
     body = {"v": PROTOCOL_VERSION, "type": cls.__name__}
     for name in cls.CHECKS:   # field order, cached on the class
         body[name] = _wire_value(getattr(msg, name))
     return _pack(body)
 
 
-def _make_encoder(cls: type):
+def _make_encoder(cls: Any):
     """encode for one class as straight-line code: a dict display in field order, float32 fields converted.
 
     Any other field holding an array makes msgpack raise TypeError, and encode then takes the general path.

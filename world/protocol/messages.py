@@ -2,14 +2,14 @@
 from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, fields
-from typing import ClassVar, dataclass_transform
+from typing import Any, ClassVar, dataclass_transform
 
 import numpy as np
 
 from world.protocol.checks import (MAX_SPEED_ABS, _bool, _dict, _finite, _float32_array, _floats, _int, _list_of,
                                    _optional, _robot_id, _rows, _str)
 
-_REGISTRY: dict[str, type] = {}
+_REGISTRY: dict[str, Any] = {}   # type name -> message class (each has CHECKS)
 
 
 @dataclass_transform(frozen_default=True)   # so that type checkers see each message as the frozen dataclass it is

@@ -192,7 +192,7 @@ def _convert(value: Any, hint: Any, where: str) -> Any:
     raise ScenarioError(f"{where}: unsupported type {hint}")
 
 
-def _build(cls: type, table: dict, where: str):
+def _build(cls: Any, table: dict, where: str):
     hints = get_type_hints(cls)
     names = {f.name for f in fields(cls)}
     unknown = set(table) - names
