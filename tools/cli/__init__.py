@@ -3,38 +3,60 @@
 
 An InputError (the engines' error for input they cannot work with, tools/errors.py; UsageError is the command
 line's own) or a SessionError becomes one line on stderr and exit status 2. The verbs are imported only when the
-parser is built, so `python -m tools.cli.floor` and `python -m tools.cli.security` load none of them.
+parser is built, so `python -m tools.cli.floor` and `python -m tools.cli.security` load none of them; and a
+command line that names its verb (`vchain agent ...`) imports that verb alone, so an agent process loads neither
+the recorder nor the experiments.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
 
 from tools.cli.args import EXIT_USAGE, Parser, one_line
 
-def verb_modules() -> dict:
-    """Command name -> its verb module, in the order `vchain --help` lists them."""
-    from tools.cli.verb import (agent, agents, analyze, bench, calibrate, experiment, info, play, record, recover,
-                                render, run, set_values, view, world)
-
-    modules = {"run": run, "world": world, "agent": agent, "agents": agents, "record": record, "view": view,
-               "analyze": analyze, "info": info, "recover": recover, "play": play, "render": render,
-               "set-values": set_values, "bench": bench, "experiment": experiment, "calibrate": calibrate}
-    return modules
+# Command name -> module in tools/cli/verb/, in the order `vchain --help` lists them.
+VERBS = {"run": "run", "world": "world", "agent": "agent", "agents": "agents", "record": "record", "view": "view",
+         "analyze": "analyze", "info": "info", "recover": "recover", "play": "play", "render": "render",
+         "set-values": "set_values", "bench": "bench", "experiment": "experiment", "calibrate": "calibrate"}
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def verb_module(name: str):
+    """The module of the verb `name` (tools/cli/verb/<module>.py), imported on first use."""
+    return importlib.import_module(f"tools.cli.verb.{VERBS[name]}")
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser; with `only` (a verb's name) that verb's arguments alone, the others as bare names."""
     parser = Parser(prog="vchain", description="Multi-robot task allocation through vacancy chains "
                     "(Dahl, Mataric, Sukhatme) as a distributed Zenoh system.")
-    parser.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument("--log-level", default="WARNING", choices=LOG_LEVELS)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
-    for name, verb in verb_modules().items():
-        options = {"description": verb.DESCRIPTION} if verb.DESCRIPTION is not None else {}
-        sub = commands.add_parser(name, help=verb.HELP, add_help=getattr(verb, "ADD_HELP", True), **options)
-        verb.add_arguments(sub)
-        sub.set_defaults(verb=verb)
+    for name in VERBS:
+        if only is not None and name != only:
+            commands.add_parser(name)   # still a valid choice, never parsed: its verb is not loaded
+            continue
+        module = verb_module(name)
+        options = {"description": module.DESCRIPTION} if module.DESCRIPTION is not None else {}
+        sub = commands.add_parser(name, help=module.HELP, add_help=getattr(module, "ADD_HELP", True), **options)
+        module.add_arguments(sub)
+        sub.set_defaults(verb=module)
     return parser
+
+
+def named_verb(argv: list[str]) -> str | None:
+    """The verb a command line names before any -h (after the global --log-level), else None."""
+    tokens = iter(argv)
+    for token in tokens:
+        if token == "--log-level":
+            next(tokens, None)
+        elif token.startswith("--log-level="):
+            continue
+        else:
+            return token if token in VERBS else None
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,9 +65,8 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "record":   # the recorder parses the rest itself
-        from tools.cli.verb import record
-        return record.run(argv[1:])
-    args = build_parser().parse_args(argv)
+        return verb_module("record").run(argv[1:])
+    args = build_parser(named_verb(argv)).parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         return args.verb.main(args)
