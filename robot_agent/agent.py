@@ -9,8 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_agent.behaviours import DriveLimits, Laser, MotorState, approach, waypoint
+from robot_agent.behaviours import DriveLimits, Laser, MotorState, approach
 from robot_agent.policies import Action, QLearning, RandomChoice, Static
+from robot_agent.routes import Route, route_map
 from world import protocol as wire
 from world.protocol.scenario import SINK, SOURCE, Scenario
 
@@ -58,7 +59,7 @@ class Agent:
         self.laser = Laser(scenario.laser.beams, scenario.laser.fov_deg, scenario.avoidance.front_half_angle_deg)
         self.limits = DriveLimits(scenario.robot.max_speed, scenario.robot.max_turn_rate,
                                   scenario.avoidance.avoid_distance)
-        self.walls = scenario.arena.walls
+        self.route = Route(route_map(scenario.arena.walls, scenario.arena.width, scenario.arena.height))
         self.motor = MotorState()
         self.tally = Tally()
         self.action: Action | None = None
@@ -73,20 +74,21 @@ class Agent:
 
     def step(self, obs: wire.Observation) -> tuple[wire.Command, wire.AgentStatus | None]:
         status = None
-        if obs.arrival is not None or self.action is None or self.action.role != (SINK if obs.carrying else SOURCE):
-            status = self._decide(obs)
-        goal = waypoint(obs.pose, self._positions[self.action.beacon_id], self.walls)
-        linear, angular, low_level = approach(obs, self.action.beacon_id, goal, self.laser, self.limits,
+        action = self.action
+        if obs.arrival is not None or action is None or action.role != (SINK if obs.carrying else SOURCE):
+            action, status = self._decide(obs)
+        goal = self.route.waypoint(obs.pose, self._positions[action.beacon_id])
+        linear, angular, low_level = approach(obs, action.beacon_id, goal, self.laser, self.limits,
                                               self.motor, self.rng)
         self._count_avoidance(obs)
-        behaviour = self._behaviours.get((self.action.index, low_level))
+        behaviour = self._behaviours.get((action.index, low_level))
         if behaviour is None:
-            behaviour = self._behaviours[self.action.index, low_level] = f"{self.action.name}: {low_level}"
-        command = wire.Command(obs.tick, obs.stamp_ns, self.robot_id, linear, angular, self.action.beacon_id,
+            behaviour = self._behaviours[action.index, low_level] = f"{action.name}: {low_level}"
+        command = wire.Command(obs.tick, obs.stamp_ns, self.robot_id, linear, angular, action.beacon_id,
                                behaviour)
         return command, status
 
-    def _decide(self, obs: wire.Observation) -> wire.AgentStatus:
+    def _decide(self, obs: wire.Observation) -> tuple[Action, wire.AgentStatus]:
         next_state = int(obs.carrying)
         applicable = self.applicable(obs.carrying)
         if obs.arrival is not None:
@@ -97,8 +99,8 @@ class Agent:
         self.tally.avoidances_since_decision = 0
         self.tally.decisions += 1
         self.state = next_state
-        self.action = self.actions[self.policy.choose(next_state, applicable)]
-        return self.status(obs.stamp_ns, obs.carrying)
+        action = self.action = self.actions[self.policy.choose(next_state, applicable)]
+        return action, self.status(obs.stamp_ns, obs.carrying)
 
     def _count_avoidance(self, obs: wire.Observation) -> None:
         """The paper's avoidance of a robot: something within laser_proximity ahead while a colour marking

@@ -17,8 +17,6 @@ _ESCAPE_TICKS = 12
 _DETOUR_TICKS = 8                        # after avoiding, hold the new heading this long so robots get past
 _NO_PROGRESS_TICKS = 100                 # no 0.3 m closer to the target in this long: a deadlock, escape
 _PROGRESS_STEP = 0.3                     # m
-_WAYPOINT_MARGIN = 0.7                   # m past the end of an inner wall, to get round it
-_BODY_CLEARANCE = 0.4                    # m
 _TARGET_WALL_MARGIN = 0.25               # m in front of a visible target that still counts as an obstacle
 _ESCAPE_SPEED = -0.15                    # m/s, backing off
 _CREEP_DISTANCE = 0.35                   # m; closer than this ahead, turn on the spot
@@ -73,9 +71,10 @@ class Laser:
         # A controller asks twice per observation; a decoded scan is read-only, so its answer can be kept.
         if laser_ranges is self._last_scan:
             return self._last_clearance
-        scan = memoryview(laser_ranges)
+        scan = memoryview(laser_ranges)   # type: ignore[arg-type]  # numpy's stubs do not declare the buffer protocol
         # min() over the buffer gives np.minimum.reduce's float without a ufunc call: in an agent process, whose
         # caches the other processes keep emptying, one such call costs microseconds (docs/performance.md)
+        clearance: float
         if self._front.__class__ is slice:
             clearance = min(scan[self._front])
         else:
@@ -171,106 +170,6 @@ def target_location(pose, target_xy: tuple[float, float], limits: DriveLimits) -
     x, y, heading = pose
     bearing = math.atan2(target_xy[1] - y, target_xy[0] - x)
     return _steer(_wrap(bearing - heading), limits)
-
-
-def _crosses(a: tuple[float, float], b: tuple[float, float], wall) -> bool:
-    """True when segment a-b properly crosses the wall segment."""
-    (ax, ay), (bx, by) = a, b
-    cx, cy, dx, dy = wall
-
-    def side(px, py, qx, qy, rx, ry):
-        return (qx - px) * (ry - py) - (qy - py) * (rx - px)
-
-    return (side(ax, ay, bx, by, cx, cy) * side(ax, ay, bx, by, dx, dy) < 0
-            and side(cx, cy, dx, dy, ax, ay) * side(cx, cy, dx, dy, bx, by) < 0)
-
-
-_ROUTES: dict[int, tuple] = {}   # id(walls) -> (walls, per-wall grown segment and way-round points)
-_ROUTES_BY_VALUE: dict[tuple, tuple] = {}   # equal maps parsed by many agents in one process share one entry
-_ROUTES_KEPT = 4096
-
-
-def _routes(walls) -> tuple:
-    """Per wall: its grown segment (cx, cy, dx, dy), that segment's direction, and the two way-round points.
-
-    Computed once per walls tuple (the map never changes), with the arithmetic waypoint always used.
-    """
-    entry = _ROUTES.get(id(walls))
-    if entry is not None and entry[0] is walls:
-        return entry[1]
-    try:
-        routes = _ROUTES_BY_VALUE.get(walls)
-    except TypeError:   # a map with lists inside: not hashable, computed every time
-        return _compute_routes(walls)
-    if routes is None:
-        routes = _compute_routes(walls)
-    if isinstance(walls, tuple):   # immutable: safe to keep
-        if len(_ROUTES) > _ROUTES_KEPT:
-            _ROUTES.clear()
-            _ROUTES_BY_VALUE.clear()
-        _ROUTES[id(walls)] = (walls, routes)
-        _ROUTES_BY_VALUE[walls] = routes
-    return routes
-
-
-def _compute_routes(walls) -> tuple:
-    routes = []
-    for x1, y1, x2, y2 in walls:
-        length = math.hypot(x2 - x1, y2 - y1) or 1.0
-        ux, uy = (x2 - x1) / length, (y2 - y1) / length
-        # The wall grown by a body width at each end: a path that only grazes its end is blocked too.
-        cx, cy = x1 - ux * _BODY_CLEARANCE, y1 - uy * _BODY_CLEARANCE
-        dx, dy = x2 + ux * _BODY_CLEARANCE, y2 + uy * _BODY_CLEARANCE
-        ends = [(x1 - ux * _WAYPOINT_MARGIN, y1 - uy * _WAYPOINT_MARGIN),
-                (x2 + ux * _WAYPOINT_MARGIN, y2 + uy * _WAYPOINT_MARGIN)]
-        routes.append((cx, cy, dx, dy, dx - cx, dy - cy, ends))
-    return tuple(routes)
-
-
-_VECTOR_WALLS = 32                 # from this many walls on, the crossing tests run as one numpy pass
-_ROUTE_ARRAYS: dict[int, tuple] = {}   # id(routes) -> (routes, their numbers as arrays)
-
-
-def _route_arrays(routes: tuple) -> tuple:
-    entry = _ROUTE_ARRAYS.get(id(routes))
-    if entry is None or entry[0] is not routes:
-        if len(_ROUTE_ARRAYS) > _ROUTES_KEPT:
-            _ROUTE_ARRAYS.clear()
-        entry = _ROUTE_ARRAYS[id(routes)] = (routes, np.array([r[:6] for r in routes], dtype=np.float64).T.copy())
-    return entry[1]
-
-
-def _first_crossing(routes: tuple, ax: float, ay: float, bx: float, by: float, abx: float, aby: float) -> int:
-    """Index of the first grown wall that a-b crosses, or -1: waypoint's loop test for all walls at once, with
-    the same float operations in the same order, so the same answer."""
-    cx, cy, dx, dy, cdx, cdy = _route_arrays(routes)
-    crossing = ((abx * (cy - ay) - aby * (cx - ax)) * (abx * (dy - ay) - aby * (dx - ax)) < 0) \
-        & ((cdx * (ay - cy) - cdy * (ax - cx)) * (cdx * (by - cy) - cdy * (bx - cx)) < 0)
-    first = int(crossing.argmax())
-    return first if crossing[first] else -1
-
-
-def waypoint(pose, target_xy: tuple[float, float], walls) -> tuple[float, float]:
-    """Where target-location approach heads: the target, or, when an inner wall of the known map is in the
-    way, a point just past whichever end of that wall makes the shorter way round."""
-    ax, ay = pose[0], pose[1]
-    bx, by = target_xy
-    abx, aby = bx - ax, by - ay
-    routes = _routes(walls)
-    if len(routes) >= _VECTOR_WALLS:
-        index = _first_crossing(routes, ax, ay, bx, by, abx, aby)
-        routes = routes[index:index + 1] if index >= 0 else ()
-    for cx, cy, dx, dy, cdx, cdy, ends in routes:
-        # _crosses((ax, ay), target_xy, grown wall), written out
-        if (abx * (cy - ay) - aby * (cx - ax)) * (abx * (dy - ay) - aby * (dx - ax)) < 0 \
-                and (cdx * (ay - cy) - cdy * (ax - cx)) * (cdx * (by - cy) - cdy * (bx - cx)) < 0:
-            # min(ends, key=way round), written out: the first of the two on a tie
-            here, (first, second) = (ax, ay), ends
-            if math.dist(here, second) + math.dist(second, target_xy) < \
-                    math.dist(here, first) + math.dist(first, target_xy):
-                return second
-            return first
-    return target_xy
 
 
 def approach(observation, target_id: int, target_xy: tuple[float, float], laser: Laser, limits: DriveLimits,

@@ -41,6 +41,18 @@ class Arena:
 
 
 @dataclass(frozen=True)
+class Layout:
+    """A parametrised arena. With kind "block" the arena's walls, its beacons and its start poses follow from
+    these numbers (whichever of them the scenario does not list itself): a solid block in the middle, one
+    corridor per circuit between the block and the outer wall (circuit 1 along the top), the corridors joined at
+    both ends, sources on the west wall and sinks on the east wall at the middle of their corridor. With kind
+    "none" (the default) the walls, beacons and start poses are as listed."""
+    kind: str = "none"
+    corridor_width: float = 1.7   # m, from the outer wall to the block
+    end_width: float = 1.5        # m, from the block's ends to the end walls, where the corridors meet
+
+
+@dataclass(frozen=True)
 class RobotBody:
     length: float = 0.44
     width: float = 0.38
@@ -132,6 +144,7 @@ class Scenario:
         Pose(4.0, 7.15, 0.0), Pose(4.0, 0.85, 0.0), Pose(6.0, 7.15, 0.0), Pose(6.0, 0.85, 0.0),
         Pose(8.0, 7.15, 0.0), Pose(8.0, 0.85, 0.0),
     )
+    layout: Layout = field(default_factory=Layout)
     robot: RobotBody = field(default_factory=RobotBody)
     laser: Laser = field(default_factory=Laser)
     beacon_finder: BeaconFinder = field(default_factory=BeaconFinder)
@@ -241,8 +254,47 @@ def validate(scenario: Scenario) -> Scenario:
     return scenario
 
 
+LAYOUTS = ("none", "block")
+_LAID_OUT = ("arena.walls", "beacons", "start_poses")   # what a layout generates
+
+
+def block_layout(width: float, height: float, layout: Layout) -> dict:
+    """The walls, beacons and start poses of the "block" layout in an arena of width x height."""
+    w, e = layout.corridor_width, layout.end_width
+    x0, x1, y0, y1 = e, width - e, w, height - w
+    walls = ((x0, y1, x1, y1), (x1, y1, x1, y0), (x1, y0, x0, y0), (x0, y0, x0, y1))
+    top, bottom = height - w / 2, w / 2
+    beacons = (Beacon(0, 1, SOURCE, 0.0, top), Beacon(1, 1, SINK, width, top),
+               Beacon(2, 2, SOURCE, 0.0, bottom), Beacon(3, 2, SINK, width, bottom))
+    # six in the ends, between the corridors, so that no robot starts nearer to one circuit; then in the corridors
+    ends = [Pose(x, height / 2 + dy, math.pi / 2) for dy in (-1.4, 0.0, 1.4) for x in (e / 2, width - e / 2)]
+    corridors = [Pose(x * width / 12.0, y, 0.0) for x in (4.0, 6.0, 8.0) for y in (top, bottom)]
+    return {"arena.walls": walls, "beacons": beacons, "start_poses": tuple(ends + corridors)}
+
+
+def _apply_layout(scenario: Scenario, table: dict) -> Scenario:
+    layout = scenario.layout
+    if layout.kind not in LAYOUTS:
+        raise ScenarioError(f"layout.kind: must be one of {', '.join(LAYOUTS)}, got {layout.kind!r}")
+    if layout.kind == "none":
+        return scenario
+    a = scenario.arena
+    if not (0 < layout.corridor_width < a.height / 2 and 0 < layout.end_width < a.width / 2):
+        raise ScenarioError(f"layout: corridor_width must be in (0, {a.height / 2:g}) and end_width in "
+                            f"(0, {a.width / 2:g}), got {layout.corridor_width:g} and {layout.end_width:g}")
+    made = block_layout(a.width, a.height, layout)
+    given = {"arena.walls": "walls" in table.get("arena", {}), "beacons": "beacons" in table,
+             "start_poses": "start_poses" in table}
+    current = {"arena.walls": a.walls, "beacons": scenario.beacons, "start_poses": scenario.start_poses}
+    for name in _LAID_OUT:
+        if given[name] and current[name] != made[name]:
+            raise ScenarioError(f"{name}: listed, and not what layout {layout.kind!r} makes; give one or the other")
+    return replace(scenario, arena=replace(a, walls=made["arena.walls"]), beacons=made["beacons"],
+                   start_poses=made["start_poses"])
+
+
 def from_dict(table: dict) -> Scenario:
-    return validate(_build(Scenario, table, ""))
+    return validate(_apply_layout(_build(Scenario, table, ""), table))
 
 
 def load(path: str | Path | None = None) -> Scenario:
