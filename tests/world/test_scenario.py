@@ -228,3 +228,37 @@ def test_the_shipped_paper_scenario_file_is_the_default():
     import world
 
     assert load(Path(world.__file__).parent / "scenarios" / "paper.toml") == Scenario()
+
+
+# ---------------------------------------------------------------- the parametrised block layout
+def test_the_block_layout_with_its_defaults_is_the_papers_world():
+    laid_out = from_dict({"layout": {"kind": "block"}})
+    assert (laid_out.arena, laid_out.beacons, laid_out.start_poses) == (PAPER.arena, PAPER.beacons,
+                                                                        PAPER.start_poses)
+
+
+def test_a_wider_corridor_moves_the_block_and_centres_the_beacons_in_it():
+    s = from_dict({"layout": {"kind": "block", "corridor_width": 2.2, "end_width": 2.0}})
+    xs = {v for wall in s.arena.walls for v in (wall[0], wall[2])}
+    ys = {v for wall in s.arena.walls for v in (wall[1], wall[3])}
+    assert xs == {2.0, 10.0} and ys == {2.2, 8.0 - 2.2}
+    assert sorted(b.y for b in s.beacons) == [1.1, 1.1, 8.0 - 1.1, 8.0 - 1.1]
+    assert [p.x for p in s.start_poses[:6]] == [1.0, 11.0] * 3   # in the ends, between the corridors
+
+
+def test_a_laid_out_scenario_survives_its_own_round_trip_as_agents_receive_it():
+    s = from_dict({"layout": {"kind": "block", "corridor_width": 1.9}})
+    assert from_dict(s.to_dict()) == s
+
+
+def test_walls_listed_beside_a_layout_that_makes_others_are_refused():
+    table = {"layout": {"kind": "block", "corridor_width": 2.0},
+             "arena": {"walls": [list(w) for w in PAPER.arena.walls]}}
+    assert "arena.walls" in error_of(table)
+
+
+@pytest.mark.parametrize("layout, field", [({"kind": "maze"}, "layout.kind"),
+                                           ({"kind": "block", "corridor_width": 4.5}, "corridor_width"),
+                                           ({"kind": "block", "end_width": 0.0}, "end_width")])
+def test_a_bad_layout_names_its_field(layout, field):
+    assert field in error_of({"layout": layout})
