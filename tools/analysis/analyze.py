@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from tools.analysis.chains import MIN_STAY, ChainReport, format_chains, vacancy_chain_moves
+from tools.analysis.legs import LegReport, format_legs, legs
 from tools.analysis.run_record import RunRecord, circuits_of_targets
 from tools.analysis.states import NS_PER_S, Summary, format_table, summarize
 from world import protocol as wire
@@ -45,6 +46,7 @@ class Analysis:
     summary: Summary
     interference: dict[int, tuple[int, int]]     # circuit -> (avoidances, traversals)
     chains: ChainReport
+    legs: LegReport | None = None                # leg times and corridors, when the world states were read
 
     def interference_per_traversal(self) -> dict[int, float | None]:
         return {c: (a / n if n else None) for c, (a, n) in self.interference.items()}
@@ -55,6 +57,8 @@ class Analysis:
         out["interference"] = {str(c): {"avoidances": a, "traversals": n, "per_traversal": ratio[c]}
                                for c, (a, n) in self.interference.items()}
         out["chains"] = self.chains.to_json()
+        if self.legs is not None:
+            out["legs"] = self.legs.to_json()
         return out
 
 
@@ -66,7 +70,8 @@ def analyze(record: RunRecord, start_s: float = 0.0, end_s: float | None = None,
     chains.disruptions = [d for d in chains.disruptions if d.t >= start_s and (end_s is None or d.t <= end_s)]
     chains.other_moves = [m for m in chains.other_moves if m.t >= start_s and (end_s is None or m.t <= end_s)]
     interference = traversal_interference(record.statuses, circuits_of_targets(record), start_s, end_s)
-    return Analysis(summarize(record.events, start_s, end_s, bin_s), interference, chains)
+    leg_report = legs(record.events, record.states, record.scenario()[0], start_s, end_s) if record.states else None
+    return Analysis(summarize(record.events, start_s, end_s, bin_s), interference, chains, leg_report)
 
 
 def format_analysis(a: Analysis) -> str:
@@ -82,4 +87,6 @@ def format_analysis(a: Analysis) -> str:
         lines.append("avoidances per traversal: no robot statuses in this recording")
     lines.append("")
     lines += format_chains(a.chains, a.summary.joins)
+    if a.legs is not None:
+        lines += [""] + format_legs(a.legs)
     return "\n".join(lines)
