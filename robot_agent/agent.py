@@ -75,8 +75,9 @@ class Agent:
     def step(self, obs: wire.Observation) -> tuple[wire.Command, wire.AgentStatus | None]:
         status = None
         action = self.action
-        if obs.arrival is not None or action is None or action.role != (SINK if obs.carrying else SOURCE):
+        if self.due(obs):
             action, status = self._decide(obs)
+        assert action is not None   # due() holds while no behaviour runs
         goal = self.route.waypoint(obs.pose, self._positions[action.beacon_id])
         linear, angular, low_level = approach(obs, action.beacon_id, goal, self.laser, self.limits,
                                               self.motor, self.rng)
@@ -88,11 +89,22 @@ class Agent:
                                behaviour)
         return command, status
 
+    def due(self, obs: wire.Observation) -> bool:
+        """Whether this observation is a decision point: an arrival, no behaviour yet, or one of the wrong role.
+        A caller that makes the high-level choice outside (tools/marl) asks this before `step`."""
+        action = self.action
+        return obs.arrival is not None or action is None or action.role != (SINK if obs.carrying else SOURCE)
+
+    def reward(self, obs: wire.Observation) -> float:
+        """The paper's reward of an arrival: its value less p for each avoidance sensed since the last decision."""
+        assert obs.arrival is not None
+        return obs.arrival[2] - self.scenario.learning.punishment * self.tally.avoidances_since_decision
+
     def _decide(self, obs: wire.Observation) -> tuple[Action, wire.AgentStatus]:
         next_state = int(obs.carrying)
         applicable = self.applicable(obs.carrying)
         if obs.arrival is not None:
-            reward = obs.arrival[2] - self.scenario.learning.punishment * self.tally.avoidances_since_decision
+            reward = self.reward(obs)
             self.tally.cumulative_reward += reward
             if self.action is not None:
                 self.policy.update(self.state, self.action.index, reward, next_state, applicable)

@@ -62,9 +62,15 @@ def build_agent(options: AgentOptions, config: wire.WorldConfig) -> Agent:
     return agent_for(options, from_dict(config.scenario))
 
 
+def agent_rngs(seed: int, robot_id: str) -> tuple[np.random.Generator, np.random.Generator]:
+    """A robot's two random streams: its policy's and its behaviours' (so a learner outside can take the first)."""
+    policy_rng, motor_rng = (np.random.default_rng(s) for s in agent_seed(seed, robot_id).spawn(2))
+    return policy_rng, motor_rng
+
+
 def agent_for(options: AgentOptions, scenario: Scenario) -> Agent:
     """The agent of `options` on an already parsed scenario (many in-process agents share one)."""
-    policy_rng, motor_rng = (np.random.default_rng(s) for s in agent_seed(options.seed, options.robot_id).spawn(2))
+    policy_rng, motor_rng = agent_rngs(options.seed, options.robot_id)
     q = load_qtable(options.qtable, actions_of(scenario)) if options.qtable else None
     policy = make_policy(options.controller, scenario, policy_rng, options.circuit, q)
     return Agent(options.robot_id, scenario, policy, motor_rng)

@@ -32,12 +32,8 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
                on_message: Callable[[str, object], None] | None = None) -> InprocResult:
     """Run one lockstep trial. `sink` sees every (key, payload) in publish order, as a recorder would;
     `on_message` sees the same as (key, message), for a caller that would only decode the payload again."""
-    keys = wire.Keys(namespace)
-    world = World(scenario, seed)
-    loop = LockstepLoop(world, keys, max(1, round(sim_seconds / scenario.clock.dt)), len(agent_options))
-    config = wire.decode(wire.encode(wire.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values)),
-                         wire.WorldConfig)
-    parsed = from_dict(config.scenario)   # what every agent would parse from the config: once for all of them
+    loop, parsed = lockstep_world(scenario, seed, sim_seconds, len(agent_options), namespace)
+    keys = loop.keys
     agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
     obs_keys = {keys.obs(rid): rid for rid in agents}
     result = InprocResult(loop, agents)
@@ -61,6 +57,17 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
     for options in agent_options:
         save(agents[options.robot_id], options.save_qtable)
     return result
+
+
+def lockstep_world(scenario: Scenario, seed: int, sim_seconds: float, robots: int,
+                   namespace: str = wire.DEFAULT_NAMESPACE) -> tuple[LockstepLoop, Scenario]:
+    """The world's lockstep loop for one trial, and the scenario as every agent parses it from the world's config
+    (parsed once for all of them)."""
+    world = World(scenario, seed)
+    loop = LockstepLoop(world, wire.Keys(namespace), max(1, round(sim_seconds / scenario.clock.dt)), robots)
+    config = wire.decode(wire.encode(wire.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values)),
+                         wire.WorldConfig)
+    return loop, from_dict(config.scenario)
 
 
 def _tap(sink, on_message):
