@@ -206,7 +206,8 @@ def _segments(track: Track, until: float | None = None, since: float | None = No
     return segments, circuits
 
 
-def _robot_body(ax, run: RunData, x: float, y: float, theta: float, circuit: int, label: str):
+def draw_robot(ax, run: RunData, x: float, y: float, theta: float, circuit: int, label: str):
+    """A robot's body coloured by its circuit, with a nose for its heading and its label; returns both artists."""
     from matplotlib.patches import Polygon
 
     length, width = run.scenario.robot.length, run.scenario.robot.width
@@ -331,7 +332,7 @@ def render_picture(run: RunData, output: Path, start_s: float = 0.0, end_s: floa
                                             linewidths=1.2, alpha=alpha, zorder=5, capstyle="round"))
         arena.plot(track.x[0], track.y[0], marker="o", markersize=7, markerfacecolor="white",
                    markeredgecolor="black", zorder=7)
-        _robot_body(arena, run, track.x[-1], track.y[-1], track.theta[-1], track.circuit[-1], robot)
+        draw_robot(arena, run, track.x[-1], track.y[-1], track.theta[-1], track.circuit[-1], robot)
     arena.legend(handles=_legend_handles(run), loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=3,
                  fontsize=8.5, frameon=False)
     arena.set_title("Trajectories (ground truth, coloured by the circuit of the last target reached)",
@@ -414,7 +415,7 @@ def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0,
                 seg, circuits = _segments(track, until=t, since=t - trail_s)
                 segments += seg
                 colours += [circuit_colour(c) for c in circuits]
-                dynamic.extend(_robot_body(arena, run, track.x[i], track.y[i], track.theta[i],
+                dynamic.extend(draw_robot(arena, run, track.x[i], track.y[i], track.theta[i],
                                            track.circuit[i], robot))
             trails.set_segments(segments)
             trails.set_color(colours)
