@@ -15,13 +15,19 @@ from world.protocol.scenario import Scenario
 def make_recording(path: Path, robots: int = 2, sim_seconds: float = 60.0, seed: int = 1,
                    namespace: str = wire.DEFAULT_NAMESPACE, on_tick=None, config: bool = True,
                    **writer_options) -> RecordingWriter:
-    """A real run of `robots` Q-learning robots, recorded as `vchain run --transport inproc` records it."""
+    """A real run of `robots` Q-learning robots, recorded as `vchain run --transport inproc` records it.
+
+    What `on_tick(loop)` returns (e.g. the removal event of `loop.on_leave`) is recorded, as the world publishes it."""
     scenario = Scenario()
     with RecordingWriter(path, metadata={"namespace": namespace}, **writer_options) as writer:
         if config:   # as the recorder does since it records the world's config
             writer.write(wire.Keys(namespace).config, world_config_payload(scenario))
+
+        def tick(loop) -> None:
+            for key, message in (on_tick(loop) if on_tick is not None else None) or []:
+                writer.write(key, wire.encode(message))
         run_inproc(scenario, default_agents(robots, seed=seed), seed, sim_seconds, namespace, sink=writer.write,
-                   on_tick=on_tick)
+                   on_tick=tick)
     return writer
 
 

@@ -19,7 +19,8 @@ from tools.cli.args import EXIT_USAGE, Parser, one_line
 # Command name -> module in tools/cli/verb/, in the order `vchain --help` lists them.
 VERBS = {"run": "run", "world": "world", "agent": "agent", "agents": "agents", "record": "record", "view": "view",
          "analyze": "analyze", "info": "info", "recover": "recover", "play": "play", "render": "render",
-         "set-values": "set_values", "bench": "bench", "experiment": "experiment", "calibrate": "calibrate"}
+         "export": "export", "set-values": "set_values", "bench": "bench", "experiment": "experiment",
+         "calibrate": "calibrate"}
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 
