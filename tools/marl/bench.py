@@ -1,9 +1,4 @@
-"""The environment's cost over the bare in-process runner, six robots, the same simulated time: `python -m
-tools.marl.bench [SIM_SECONDS [REPEATS]]`.
-
-Both run the paper's Q-learning with one seed, so both simulate the same run tick for tick (tests/tools/marl checks
-that); each configuration runs `REPEATS` times, alternately, and the medians are compared.
-"""
+"""The environment's cost over the bare in-process runner at six robots: `python -m tools.marl.bench [SECONDS [N]]`."""
 from __future__ import annotations
 
 import json
@@ -34,7 +29,10 @@ def time_env(sim_seconds: float, seed: int, sensors: bool = False) -> float:
 
 
 def bench(sim_seconds: float = 600.0, repeats: int = 5, seed: int = 0) -> dict:
-    """Wall seconds per configuration (medians of `repeats` alternating runs), ticks per second and the overheads."""
+    """Wall seconds per configuration (medians of `repeats` alternating runs), ticks per second and the overheads.
+
+    Both run the paper's Q-learning with one seed, so both simulate the same run tick for tick (tests/tools/marl
+    checks that): what differs is the environment's own cost."""
     timers = {"inproc": lambda: time_inproc(sim_seconds, seed), "env": lambda: time_env(sim_seconds, seed),
               "env --sensors": lambda: time_env(sim_seconds, seed, sensors=True)}
     time_inproc(10.0, seed), time_env(10.0, seed)   # warm: imports, the sensors' compiled kernels, caches

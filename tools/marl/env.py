@@ -1,35 +1,4 @@
-"""A PettingZoo ParallelEnv of the vacancy-chain world: each robot is an agent whose learner picks its behaviour.
-
-The world and the robots are the in-process ones of `vchain run --transport inproc` (tools/run/inproc.py's lockstep
-world, robot_agent's Agent with its own sensing, behaviours and avoidance counting); only the high-level choice,
-which the Agent asks its policy for at a decision point, comes from outside, through a `Given` policy.
-
-**A step** is decision-level (a semi-Markov step). `step(actions)` hands each robot that was at a decision point its
-chosen behaviour, then runs the world tick by tick (10 Hz), every robot driving its behaviour, until
-
-- at least one robot reaches a decision point (an arrival at a target: the Agent's own test, `Agent.due`),
-- a robot is removed (a breakdown: the `breakdowns` schedule or `remove()`), or
-- the run ends (`sim_seconds`).
-
-**Who is in a step's dicts.** Every robot alive before the step, in all five dicts (PettingZoo's parallel API asks for
-that): `infos[a]["decision"]` says whether `a` is at a decision point now. Only those robots' actions are used at the
-next step; an action for any other robot is ignored, as it keeps driving. An agent that is at a decision point must
-be given an action.
-
-- observation: its own sensors: `carrying` (0/1), `arrival` (0: none; k: it has just reached the target of action
-  k - 1), `action_mask` (1 for the applicable behaviours: sinks while carrying, sources while not); with
-  `sensors=True` also `laser` (its ranges, float32) and `blobs` (bearing, range, size of each robot marking in view,
-  zero rows after the `blobs_seen` first ones).
-- reward: at an arrival, the paper's: the arrival's value less p for each avoidance of another robot that the robot
-  itself sensed since its last decision (robot_agent's `Agent.reward`); else 0.
-- infos: `decision`, `elapsed` (simulated seconds since that robot's last decision: the step's duration for a
-  robot at a decision point), `avoidances` (sensed since its last decision) and `tick`.
-- termination: the robot was removed (it then leaves `agents`); truncation: the run ended, for every robot left. The
-  run's last tick is no decision point: the robots stop there, as in `vchain run`.
-
-An action outside the mask is taken as the applicable behaviour of its circuit (approach source 1 while carrying:
-approach sink 1), so that an unmasked sampler still drives a robot somewhere.
-"""
+"""A PettingZoo ParallelEnv of the vacancy-chain world: each robot is an agent whose learner picks its behaviour."""
 from __future__ import annotations
 
 import math
@@ -66,7 +35,40 @@ class Given:
 
 
 class VacancyChainEnv(ParallelEnv):
-    """The arena with `robots` robots for `sim_seconds` of simulated time (see the module's docstring)."""
+    """The arena with `robots` robots for `sim_seconds` of simulated time.
+
+    The world and the robots are the in-process ones of `vchain run --transport inproc` (tools/run/inproc.py's lockstep
+    world, robot_agent's Agent with its own sensing, behaviours and avoidance counting); only the high-level choice,
+    which the Agent asks its policy for at a decision point, comes from outside, through a `Given` policy.
+
+    **A step** is decision-level (a semi-Markov step). `step(actions)` hands each robot that was at a decision point its
+    chosen behaviour, then runs the world tick by tick (10 Hz), every robot driving its behaviour, until
+
+    - at least one robot reaches a decision point (an arrival at a target: the Agent's own test, `Agent.due`),
+    - a robot is removed (a breakdown: the `breakdowns` schedule or `remove()`), or
+    - the run ends (`sim_seconds`).
+
+    **Who is in a step's dicts.** Every robot alive before the step, in all five dicts (PettingZoo's parallel API asks
+    for that): `infos[a]["decision"]` says whether `a` is at a decision point now. Only those robots' actions are used
+    at the next step; an action for any other robot is ignored, as it keeps driving. An agent that is at a decision
+    point must be given an action.
+
+    - observation: its own sensors: `carrying` (0/1), `arrival` (0 for none, else 1 + the index of the action whose
+      target it has just reached), `action_mask` (1 for the applicable behaviours: sinks while carrying, sources while
+      not); with
+      `sensors=True` also `laser` (its ranges, float32) and `blobs` (bearing, range, size of each robot marking in view,
+      zero rows after the `blobs_seen` first ones).
+    - reward: at an arrival, the paper's: the arrival's value less p for each avoidance of another robot that the robot
+      itself sensed since its last decision (robot_agent's `Agent.reward`); else 0. An arrival on the run's last tick is
+      rewarded too, though no decision follows it (the Agent of `vchain run` never sees that one).
+    - infos: `decision`, `elapsed` (simulated seconds since that robot's last decision: the step's duration for a robot
+      at a decision point), `avoidances` (sensed since its last decision) and `tick`.
+    - termination: the robot was removed (it then leaves `agents`); truncation: the run ended, for every robot left. The
+      run's last tick is no decision point: the robots stop there, as in `vchain run`.
+
+    An action outside the mask is taken as the applicable behaviour of its circuit (approach source 1 while carrying:
+    approach sink 1), so that an unmasked sampler still drives a robot somewhere.
+    """
     metadata = {"name": "vchain_v0", "render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(self, robots: int = 6, sim_seconds: float = 3600.0, scenario: Scenario | None = None,
@@ -143,7 +145,7 @@ class VacancyChainEnv(ParallelEnv):
 
     def step(self, actions: dict):
         """Hand the robots at a decision point their behaviours and run until the next decision point, removal or
-        the end (see the module's docstring)."""
+        the end (see the class's docstring)."""
         if not self.agents:
             return {}, {}, {}, {}, {}
         loop = self.loop

@@ -1,8 +1,4 @@
-"""Independent tabular Q-learners, one per robot, trained through the environment: `python -m tools.marl.train`.
-
-With the paper's learner and `vchain run`'s random streams (`paper_learners`), one episode is the run
-`vchain run --transport inproc --seed SEED` makes, bit for bit (tests/tools/marl/test_env.py checks it).
-"""
+"""Independent tabular Q-learners, one per robot, trained through the environment: `python -m tools.marl.train`."""
 from __future__ import annotations
 
 import sys
@@ -30,7 +26,8 @@ class Episode:
 
 def paper_learners(env: VacancyChainEnv, seed: int) -> dict[str, QLearning]:
     """The paper's Q-learner for each robot, with the scenario's parameters and the policy stream `vchain run`
-    gives it for `seed`."""
+    gives it for `seed`: one episode of these is the run `vchain run --transport inproc --seed SEED` makes, bit for
+    bit (tests/tools/marl/test_train.py checks it)."""
     return {rid: make_policy("vc", env.scenario, agent_rngs(seed, rid)[0]) for rid in env.possible_agents}
 
 

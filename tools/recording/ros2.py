@@ -1,13 +1,4 @@
-"""A recording as a ROS 2 bag: rosbag2's MCAP storage with its metadata.yaml, ROS 2 message types, written by rosbags.
-
-Per robot: `/<id>/scan` (sensor_msgs/LaserScan, its frame, each new scan of its 5 Hz laser), `/<id>/odom`
-(nav_msgs/Odometry, its noisy odometry pose in the world frame, every observation), `/<id>/cmd_vel`
-(geometry_msgs/Twist, every command) and `/<id>/status` (vchain_msgs/RobotStatus, at each decision). For the run:
-`/tf` (tf2_msgs/TFMessage, world -> <id> from the true poses of each world state), `/arena_markers` and
-`/robot_markers` (visualization_msgs/MarkerArray: walls, block, beacons by circuit; the robots by the circuit of their
-last arrival), and `/vchain/values`, `/vchain/arrivals`, `/vchain/robot_events` (vchain_msgs, defined in
-ros2_msgs/vchain_msgs/msg). Every stamp, in the headers and in the bag, is the message's log time in the recording.
-"""
+"""A recording as a ROS 2 bag (rosbag2's MCAP storage, metadata.yaml, ROS 2 message types), written with rosbags."""
 from __future__ import annotations
 
 import functools
@@ -332,10 +323,18 @@ class ExportResult:
 
 
 def export_ros2(recording: Path, bag: Path, progress: Callable[[int, int], None] | None = None) -> ExportResult:
-    """Write the run of a vchain recording as a rosbag2 bag in the new directory `bag` (see the module's docstring).
+    """Write the run of a vchain recording as a rosbag2 bag in the new directory `bag`.
 
-    `progress(done, total)` is told how many of the file's messages have been read. Raises InputError for what is
-    not a vchain recording or a `bag` that exists; a bag left unfinished by an error is removed.
+    Per robot: `/<id>/scan` (sensor_msgs/LaserScan, its frame, each new scan of its 5 Hz laser), `/<id>/odom`
+    (nav_msgs/Odometry, its noisy odometry pose in the world frame, every observation), `/<id>/cmd_vel`
+    (geometry_msgs/Twist, every command) and `/<id>/status` (vchain_msgs/RobotStatus, at each decision). For the run:
+    `/tf` (tf2_msgs/TFMessage, world -> <id> from the true poses of each world state), `/arena_markers` and
+    `/robot_markers` (visualization_msgs/MarkerArray: walls, block, beacons by circuit; the robots by the circuit of
+    their last arrival), and `/vchain/values`, `/vchain/arrivals`, `/vchain/robot_events` (vchain_msgs, defined in
+    ros2_msgs/vchain_msgs/msg). Every stamp, in the headers and in the bag, is the message's log time in the recording.
+
+    `progress(done, total)` is told how many of the file's messages have been read. Raises InputError for what is not a
+    vchain recording or a `bag` that exists; a bag left unfinished by an error is removed.
     """
     info = check_export(recording, bag)
     bag = Path(bag)
