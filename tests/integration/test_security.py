@@ -107,8 +107,10 @@ def test_secure_run_refuses_a_rogue_and_runs_as_without_it(tmp_path, runs):
                                   "--sim-seconds", "3600", *common))
     secure_dir = wait_until(lambda: next((tmp_path / "secure").glob("*/secure/operator.json5"), None), 60,
                             "the run's logins").parent
-    assert {p.name for p in secure_dir.iterdir()} == {"credentials.txt", "world.json5", "operator.json5",
-                                                      "recorder.json5", "r0.json5", "r1.json5", "r2.json5"}
+    logins = ("operator", "recorder", "r0", "r1", "r2")
+    assert {p.name for p in secure_dir.iterdir()} == {"credentials.txt", "world.json5", "ca.pem", *(
+        f"{owner}{part}" for owner in ("world", *logins) for part in ("-cert.pem", "-key.pem")), *(
+        f"{user}.json5" for user in logins)}
     assert all(p.stat().st_mode & 0o077 == 0 for p in [secure_dir, *secure_dir.iterdir()])
 
     with _login(secure_dir / "operator.json5", endpoint, 30.0) as operator:
@@ -157,3 +159,42 @@ def test_secure_run_refuses_a_rogue_and_runs_as_without_it(tmp_path, runs):
     for key in plain:
         assert secure[key] == plain[key], f"{key} differs from the run without the rogue"
     assert len(secure[keys.obs("r1")]) == world_summary["ticks"] > 20
+
+
+def _with_tls(config_file, out, **tls) -> str:
+    """A copy of a login's config with its TLS settings changed (None removes one)."""
+    config = json.loads(config_file.read_text())
+    link = config["transport"]["link"]["tls"]
+    link.update(tls)
+    config["transport"]["link"]["tls"] = {k: v for k, v in link.items() if v is not None}
+    out.write_text(json.dumps(config))
+    return out
+
+
+def test_the_world_refuses_a_client_without_the_ca_or_with_another_cas_certificate(tmp_path, processes):
+    from tools.run.certs import Authority
+    from tools.run.security import write_secure_run
+
+    namespace, endpoint = "test_tls", f"tcp/127.0.0.1:{free_port()}"
+    secure = write_secure_run(tmp_path, wire.Keys(namespace), ["r0"])
+    processes.append(start("world", "--robots", "1", "--namespace", namespace, "--listen", endpoint,
+                           "--zenoh-config", str(secure.world_config)))
+    login = secure.client_configs["r0"]
+    with _login(login, endpoint, 30.0) as session:   # the login as made: TLS to the world (tcp/ became tls/)
+        assert wait_until(lambda: list(session.liveliness().get(wire.Keys(namespace).alive_world, timeout=1.0)),
+                          10, "the world's token")
+    forged = Authority("another CA").issue("r0")
+    (tmp_path / "forged-cert.pem").write_bytes(forged.certificate)
+    (tmp_path / "forged-key.pem").write_bytes(forged.private_key)
+    cases = {
+        "no CA": _with_tls(login, tmp_path / "no-ca.json5", root_ca_certificate=None),
+        "another CA's certificate": _with_tls(login, tmp_path / "forged.json5",
+                                              connect_certificate=str(tmp_path / "forged-cert.pem"),
+                                              connect_private_key=str(tmp_path / "forged-key.pem")),
+        "no certificate": _with_tls(login, tmp_path / "no-cert.json5", connect_certificate=None,
+                                    connect_private_key=None, enable_mtls=None),
+    }
+    for what, config_file in cases.items():
+        tls_endpoint = "tls/" + endpoint[4:]   # a config without a CA keeps tcp/: ask for TLS by name
+        assert _refused(config_file, tls_endpoint), f"a client with {what} got in"
+    assert _refused(None, endpoint), "a clear TCP client got in"

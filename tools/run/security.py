@@ -1,4 +1,4 @@
-"""`vchain run --secure`: per-run credentials and the world router's Zenoh access control, as plain data.
+"""`vchain run --secure`: per-run credentials, TLS certificates and the world router's Zenoh access control.
 
 Builders return dicts (Zenoh json5 configs); only `write_secure_run` touches files, all of them mode 0600.
 """
@@ -16,6 +16,9 @@ RECORDER_USER = "recorder"
 OPERATOR_USER = "operator"
 SECURE_DIR = "secure"
 DICTIONARY_FILE = "credentials.txt"
+CA_FILE = "ca.pem"
+WORLD = "world"
+LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "::1")   # names the world's certificate always carries
 
 
 @dataclass(frozen=True)
@@ -99,23 +102,57 @@ def access_control(keys: wire.Keys, robot_ids: list[str]) -> dict:
             "policies": policies}
 
 
-def router_config(keys: wire.Keys, robot_ids: list[str], dictionary_file: Path) -> dict:
-    """The world's router: every client must log in from the dictionary, then gets only its own rules."""
-    return {"transport": {"auth": {"usrpwd": {"dictionary_file": str(dictionary_file)}}},
+@dataclass(frozen=True)
+class TlsFiles:
+    """Where one process's TLS material is: the run's CA, and its own certificate and key."""
+    ca: Path
+    certificate: Path
+    private_key: Path
+
+
+def router_config(keys: wire.Keys, robot_ids: list[str], dictionary_file: Path, tls: TlsFiles) -> dict:
+    """The world's router: TLS with client certificates from the run's CA (mutual TLS), then every client must
+    log in from the dictionary, then gets only its own rules."""
+    link = {"root_ca_certificate": str(tls.ca), "listen_certificate": str(tls.certificate),
+            "listen_private_key": str(tls.private_key), "enable_mtls": True}
+    return {"transport": {"auth": {"usrpwd": {"dictionary_file": str(dictionary_file)}}, "link": {"tls": link}},
             "access_control": access_control(keys, robot_ids)}
 
 
-def client_config(user: str, password: str) -> dict:
-    return {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+def client_config(user: str, password: str, tls: TlsFiles) -> dict:
+    """A login: the world is authenticated by the run's CA (and its name), the client by its own certificate."""
+    link = {"root_ca_certificate": str(tls.ca), "connect_certificate": str(tls.certificate),
+            "connect_private_key": str(tls.private_key), "enable_mtls": True, "verify_name_on_connect": True}
+    return {"transport": {"auth": {"usrpwd": {"user": user, "password": password}}, "link": {"tls": link}}}
 
 
-def _write_private(path: Path, text: str) -> None:
+def _write_private(path: Path, text: str | bytes) -> None:
     """Create (or replace) a file readable by its owner only, never briefly world-readable."""
     if path.exists():
         path.unlink()
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as out:
-        out.write(text)
+    with os.fdopen(fd, "wb") as out:
+        out.write(text.encode() if isinstance(text, str) else text)
+
+
+def write_certificates(directory: Path, users: list[str], world_hosts: list[str], days: int) -> dict[str, TlsFiles]:
+    """A fresh CA (its key is never written: nothing else can be signed by it), the world's server certificate
+    for its hosts and loopback, and one client certificate per login; by owner ("world" or a user)."""
+    from tools.run.certs import Authority
+
+    authority = Authority(days=days)
+    ca = directory / CA_FILE
+    _write_private(ca, authority.certificate_pem)
+    hosts = list(dict.fromkeys([*LOOPBACK_HOSTS, *world_hosts]))
+    issued = {WORLD: authority.issue(WORLD, hosts, server=True)}
+    issued.update((user, authority.issue(user)) for user in users)
+    files = {}
+    for owner, pair in issued.items():
+        files[owner] = TlsFiles(ca.resolve(), (directory / f"{owner}-cert.pem").resolve(),
+                                (directory / f"{owner}-key.pem").resolve())
+        _write_private(files[owner].certificate, pair.certificate)
+        _write_private(files[owner].private_key, pair.private_key)
+    return files
 
 
 @dataclass(frozen=True)
@@ -144,11 +181,15 @@ def _base_config(base: Path | None) -> dict:
 
 
 def write_secure_run(run_dir: Path, keys: wire.Keys, robot_ids: list[str], credentials: Credentials | None = None,
-                     base: Path | None = None) -> SecureRun:
-    """Write the dictionary, the world's config and one client config per login into run_dir/secure (0700).
+                     base: Path | None = None, world_hosts: list[str] | None = None,
+                     days: int | None = None) -> SecureRun:
+    """Write the dictionary, the CA and certificates, the world's config and one client config per login into
+    run_dir/secure (0700). The world's certificate names loopback and `world_hosts` (what clients connect to).
 
     With `base` (the run's --zenoh-config), every file is that config with the login laid over it.
     """
+    from tools.run.certs import VALID_DAYS
+
     credentials = credentials or Credentials.generate(robot_ids)
     common = _base_config(base)
     directory = run_dir / SECURE_DIR
@@ -156,11 +197,12 @@ def write_secure_run(run_dir: Path, keys: wire.Keys, robot_ids: list[str], crede
     os.chmod(directory, 0o700)
     dictionary = directory / DICTIONARY_FILE
     _write_private(dictionary, credentials.dictionary())
+    tls = write_certificates(directory, list(credentials.passwords), world_hosts or [], days or VALID_DAYS)
     world_config = directory / "world.json5"
-    _write_private(world_config, json.dumps(merged(common, router_config(keys, robot_ids, dictionary.resolve())),
-                                            indent=1))
+    world = router_config(keys, robot_ids, dictionary.resolve(), tls[WORLD])
+    _write_private(world_config, json.dumps(merged(common, world), indent=1))
     clients = {}
     for user, password in credentials.passwords.items():
         clients[user] = directory / f"{user}.json5"
-        _write_private(clients[user], json.dumps(merged(common, client_config(user, password)), indent=1))
+        _write_private(clients[user], json.dumps(merged(common, client_config(user, password, tls[user])), indent=1))
     return SecureRun(directory, world_config, clients)

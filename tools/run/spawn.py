@@ -16,7 +16,7 @@ from pathlib import Path
 from tools.analysis.states import format_table, summarize
 from tools.errors import InputError
 from world import protocol as wire
-from world.protocol.session import open_session, session_config
+from world.protocol.session import as_tls, open_session, session_config
 
 _AGENT_GRACE_SECONDS = 10.0
 
@@ -36,17 +36,24 @@ class RunConfigs:
     agents: dict[str, Path | None]
 
 
-def run_configs(args, run_dir: Path, robot_ids: list[str]) -> RunConfigs:
-    """With --secure, fresh logins and the world's access control; else --zenoh-config (if any) for everyone."""
+def run_configs(args, run_dir: Path, robot_ids: list[str], listen: list[str] = ()) -> RunConfigs:
+    """With --secure, fresh logins, certificates (the world's for the hosts it listens on) and the world's access
+    control; else --zenoh-config (if any) for everyone."""
     if not args.secure:
         return RunConfigs(args.zenoh_config, args.zenoh_config, args.zenoh_config,
                           {r: args.zenoh_config for r in robot_ids})
     from tools.run.security import OPERATOR_USER, RECORDER_USER, write_secure_run
 
-    secure = write_secure_run(run_dir, wire.Keys(args.namespace), robot_ids, base=args.zenoh_config)
+    secure = write_secure_run(run_dir, wire.Keys(args.namespace), robot_ids, base=args.zenoh_config,
+                              world_hosts=[endpoint_host(ep) for ep in listen])
     logins = secure.client_configs
     return RunConfigs(secure.world_config, logins[RECORDER_USER], logins[OPERATOR_USER],
                       {r: logins[r] for r in robot_ids})
+
+
+def endpoint_host(endpoint: str) -> str:
+    """The HOST of PROTO/HOST:PORT, without IPv6 brackets."""
+    return endpoint.partition("/")[2].rpartition(":")[0].strip("[]")
 
 
 def allocation_circuits(allocation: str | None, robots: int, circuits: int = 2) -> list[int]:
@@ -223,8 +230,10 @@ def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: floa
                   listen: list[str], stop: threading.Event) -> int:
     """`vchain run` over Zenoh: the world listening on `listen`, the recorder (with args.record) and one agent
     process per robot, logs in run_dir/logs; until the world ends or `stop` is set. Returns the exit status."""
+    if args.secure:   # what the secure configs make of them (world/protocol/session.py): TLS on every link
+        listen = [as_tls(ep) for ep in listen]
     connect = [ep.replace("0.0.0.0", "127.0.0.1") for ep in listen[:1]]
-    configs = run_configs(args, run_dir, robot_ids)
+    configs = run_configs(args, run_dir, robot_ids, listen)
     group = ProcessGroup(run_dir / "logs")
     keys = wire.Keys(args.namespace)
     monitor = Monitor(keys)

@@ -65,13 +65,35 @@ def per_robot_config(config_file: str | Path | None, robot_id: str) -> Path | No
     return None if config_file is None else Path(str(config_file).replace("{id}", robot_id))
 
 
+def uses_tls(config) -> bool:
+    """True when a config names a CA (transport/link/tls/root_ca_certificate): a secure deployment's file."""
+    return json.loads(config.get_json("transport/link/tls/root_ca_certificate")) is not None
+
+
+def as_tls(endpoint: str) -> str:
+    """tcp/HOST:PORT as tls/HOST:PORT; other endpoints as they are."""
+    return "tls/" + endpoint[4:] if endpoint.startswith("tcp/") else endpoint
+
+
+def _upgrade_endpoints(config) -> None:
+    """Every tcp/ endpoint of a TLS config (given or the file's) becomes tls/: certificates never speak clear TCP."""
+    for kind in ("listen", "connect"):
+        value = json.loads(config.get_json(f"{kind}/endpoints"))
+        if isinstance(value, dict):   # endpoints per mode
+            value = {mode: [as_tls(ep) for ep in eps] for mode, eps in value.items()}
+        else:
+            value = [as_tls(ep) for ep in value]
+        config.insert_json5(f"{kind}/endpoints", json.dumps(value))
+
+
 def session_config(mode: str, listen: list[str] | None = None, connect: list[str] | None = None,
                    lease_ms: int | None = None, config_file: str | Path | None = None):
     """Build a zenoh.Config; the world is a router, everything else a client of it.
 
     Precedence: a --zenoh-config file is the base (authentication, access control, TLS, timeouts, ...); on top
     of it the process always sets its mode, turns multicast scouting and gossip off, and sets the agent's lease.
-    Endpoints given here replace the file's; when none are given, the file's stay.
+    Endpoints given here replace the file's; when none are given, the file's stay. With a TLS file (one that
+    names a CA), every tcp/ endpoint becomes tls/, loopback included.
     """
     import zenoh
 
@@ -91,6 +113,8 @@ def session_config(mode: str, listen: list[str] | None = None, connect: list[str
         # The lease that detects a hung process is the one on that process's own session.
         config.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         config.insert_json5("transport/link/tx/keep_alive", "4")
+    if config_file and uses_tls(config):
+        _upgrade_endpoints(config)
     return config
 
 
@@ -115,8 +139,8 @@ def free_port() -> int:
 
 
 def tcp_port_in_use(endpoint: str) -> bool:
-    """True when a tcp/HOST:PORT endpoint cannot be bound here."""
-    if not endpoint.startswith("tcp/"):
+    """True when a tcp/HOST:PORT (or tls/) endpoint cannot be bound here."""
+    if not endpoint.startswith(("tcp/", "tls/")):
         return False
     host, _, port = endpoint[4:].rpartition(":")
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
@@ -126,5 +150,5 @@ def tcp_port_in_use(endpoint: str) -> bool:
         except OSError:
             return True
         except ValueError:
-            raise SessionError(f"bad endpoint {endpoint!r}: expected tcp/HOST:PORT") from None
+            raise SessionError(f"bad endpoint {endpoint!r}: expected tcp/HOST:PORT or tls/HOST:PORT") from None
     return False

@@ -82,3 +82,36 @@ def test_the_deploy_template_says_what_the_generator_says():
     template = json.loads(str(zenoh.Config.from_file(str(DEPLOY / "world-secure.json5"))))["access_control"]
     generated = json.loads(str(zenoh.Config.from_json5(json.dumps({"access_control": access_control(KEYS, ["r0"])}))))
     assert normal(template) == normal(generated["access_control"])
+
+
+def test_each_login_has_its_own_certificate_from_the_runs_ca_and_the_world_its_hosts(tmp_path):
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
+    secure = write_secure_run(tmp_path, KEYS, ["r0"], world_hosts=["10.0.0.1", "world.lab"])
+    ca = x509.load_pem_x509_certificate((secure.directory / "ca.pem").read_bytes())
+    for owner in ("world", "r0", RECORDER_USER, OPERATOR_USER):
+        cert = x509.load_pem_x509_certificate((secure.directory / f"{owner}-cert.pem").read_bytes())
+        cert.verify_directly_issued_by(ca)
+        assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == owner
+        assert b"PRIVATE KEY" in (secure.directory / f"{owner}-key.pem").read_bytes()
+    world = x509.load_pem_x509_certificate((secure.directory / "world-cert.pem").read_bytes())
+    names = world.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert {str(ip) for ip in names.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "::1", "10.0.0.1"}
+    assert set(names.get_values_for_type(x509.DNSName)) == {"localhost", "world.lab"}
+    assert not list(secure.directory.glob("ca-key*")), "the CA's key must never be written"
+    r0 = zenoh.Config.from_file(str(secure.client_configs["r0"]))
+    assert json.loads(r0.get_json("transport/link/tls/connect_certificate")).endswith("r0-cert.pem")
+    assert json.loads(zenoh.Config.from_file(str(secure.world_config)).get_json("transport/link/tls/enable_mtls"))
+
+
+def test_a_tls_config_turns_every_tcp_endpoint_into_tls(tmp_path):
+    from world.protocol.session import session_config
+
+    secure = write_secure_run(tmp_path, KEYS, ["r0"])
+    client = session_config("client", connect=["tcp/127.0.0.1:7447"], config_file=secure.client_configs["r0"])
+    assert json.loads(client.get_json("connect/endpoints")) == ["tls/127.0.0.1:7447"]
+    world = session_config("router", listen=["tcp/0.0.0.0:7447"], config_file=secure.world_config)
+    assert json.loads(world.get_json("listen/endpoints")) == ["tls/0.0.0.0:7447"]
+    plain = session_config("client", connect=["tcp/127.0.0.1:7447"])
+    assert json.loads(plain.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
