@@ -4,6 +4,7 @@ Run as root with `ip netns`; otherwise skipped. Uses deploy/zenoh's configs, as 
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -24,7 +25,8 @@ pytestmark = pytest.mark.integration
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 PORT = 7447
-CUT_SECONDS = 3.0
+CUT_SECONDS = 3.0          # longer than the agents' lease (1 s): the far robots are removed
+SHORT_CUT_SECONDS = 0.3    # well within it: nothing happens but a pause
 
 
 def _netns_unavailable() -> str | None:
@@ -77,17 +79,23 @@ class Hosts:
                                 cwd=Path(__file__).resolve().parents[2])
 
 
-@pytest.fixture
-def hosts():
-    reason = _netns_unavailable()
+@contextlib.contextmanager
+def created(hosts, reason: str | None = None):
+    """Hosts made for a test and removed after it, or the test skipped (why: `reason`, or no namespaces here)."""
+    reason = reason or _netns_unavailable()
     if reason:
         pytest.skip(reason)
-    hosts = Hosts()
     try:
         hosts.create()
         yield hosts
     finally:
         hosts.remove()
+
+
+@pytest.fixture
+def hosts():
+    with created(Hosts()) as made:
+        yield made
 
 
 class Lines:
@@ -143,23 +151,59 @@ def monitor(endpoint: str, namespace: str) -> None:
         stop.wait()
 
 
+def _start_run(hosts, namespace: str, endpoint: str, procs: list) -> tuple:
+    """The world and a watcher on the world's host, r0 beside them, r1 and r2 across the link."""
+    procs.append(world := hosts.start(
+        hosts.world_ns, "-m", "tools", "world", "--robots", "3", "--sim-seconds", "100000", "--namespace",
+        namespace, "--zenoh-config", str(DEPLOY / "world.json5"), "--listen", endpoint))
+    procs.append(watcher := hosts.start(hosts.world_ns, "-m", "tests.integration.test_netns", "monitor",
+                                        endpoint, namespace))
+    lines = Lines(watcher)
+    # One robot on the world's host keeps the lockstep going while the far ones are cut off.
+    procs.append(near := hosts.start(hosts.world_ns, "-m", "tools", "agent", "--id", "r0", "--namespace",
+                                     namespace, "--connect", endpoint))
+    procs.append(far := hosts.start(
+        hosts.agents_ns, "-m", "tools", "agents", "--count", "2", "--first-index", "1", "--namespace",
+        namespace, "--zenoh-config", str(DEPLOY / "agent.json5"), "--connect", endpoint))
+    return world, lines, near, far
+
+
+def _stop(procs: list) -> None:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
+
+
+def test_a_cut_shorter_than_the_lease_removes_no_robot(hosts):
+    namespace, endpoint, procs = "test_netns_short", f"tcp/{hosts.world_ip}:{PORT}", []
+    try:
+        world, lines, near, far = _start_run(hosts, namespace, endpoint, procs)
+        lines.until(lambda s: s.progress and s.progress["robots"] == 3 and s.progress["tick"] > 100, 90,
+                    "three robots stepping across the link")
+        tick_at_cut = lines.progress["tick"]
+        hosts.link(False)
+        time.sleep(SHORT_CUT_SECONDS)
+        hosts.link(True)
+        lines.until(lambda s: s.progress["tick"] > tick_at_cut + 300, 30, "the run going on after the cut")
+        time.sleep(1.5)   # past the lease: a removal would have come by now
+        lines.until(lambda s: s.progress["tick"] > tick_at_cut + 350, 30, "the run going on")
+        assert lines.of("RemovalEvent") == [], "a cut shorter than the lease removed a robot"
+        assert [e["robot_id"] for e in lines.of("JoinEvent")] == ["r0", "r1", "r2"]
+        assert lines.progress["robots"] == 3
+        world.send_signal(signal.SIGINT)
+        assert world.wait(30) == 0
+        assert far.wait(30) == 0 and near.wait(30) == 0
+    finally:
+        _stop(procs)
+
+
 def test_robots_across_a_cut_link_are_removed_and_rejoin(hosts):
     namespace = "test_netns"
     endpoint = f"tcp/{hosts.world_ip}:{PORT}"
     procs = []
     try:
-        procs.append(world := hosts.start(
-            hosts.world_ns, "-m", "tools", "world", "--robots", "3", "--sim-seconds", "100000", "--namespace",
-            namespace, "--zenoh-config", str(DEPLOY / "world.json5"), "--listen", endpoint))
-        procs.append(watcher := hosts.start(hosts.world_ns, "-m", "tests.integration.test_netns", "monitor",
-                                            endpoint, namespace))
-        lines = Lines(watcher)
-        # One robot on the world's host keeps the lockstep going while the far ones are cut off.
-        procs.append(near := hosts.start(hosts.world_ns, "-m", "tools", "agent", "--id", "r0", "--namespace",
-                                         namespace, "--connect", endpoint))
-        procs.append(far := hosts.start(
-            hosts.agents_ns, "-m", "tools", "agents", "--count", "2", "--first-index", "1", "--namespace",
-            namespace, "--zenoh-config", str(DEPLOY / "agent.json5"), "--connect", endpoint))
+        world, lines, near, far = _start_run(hosts, namespace, endpoint, procs)
         lines.until(lambda s: s.progress and s.progress["robots"] == 3 and s.progress["tick"] > 100, 90,
                     "three robots stepping across the link")
         assert {e["robot_id"] for e in lines.of("JoinEvent")} == {"r0", "r1", "r2"}
@@ -190,10 +234,7 @@ def test_robots_across_a_cut_link_are_removed_and_rejoin(hosts):
         assert world.wait(30) == 0
         assert far.wait(30) == 0 and near.wait(30) == 0   # the final observation reached every robot
     finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-            proc.wait(10)
+        _stop(procs)
 
 
 if __name__ == "__main__" and sys.argv[1:2] == ["monitor"]:
