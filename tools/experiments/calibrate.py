@@ -263,7 +263,8 @@ def _json_ready(record: dict) -> dict:
 def run(args, sim_seconds: float, warmup_s: float, scenario) -> int:
     """`vchain calibrate` once its options are checked: the trials, the table, the verdicts, the calibration file
     (args.out) unless a trial failed; 1 when one did."""
-    from tools.experiments.experiments import code_fingerprint, command_line
+    from tools.experiments.experiments import command_line
+    from tools.experiments.provenance import code_fingerprint
     from tools.experiments.trials import failures, run_trials
 
     trials_dir = args.trials_dir or Path("runs") / f"calibrate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from tools.errors import InputError
+from tools.experiments.provenance import code_fingerprint
 from tools.experiments.trials import ResumeMismatch, TrialSpec, failures, load_result, run_trials, trial_seed
 
 TIME_SCALES = {"paper": 1.0, "medium": 0.2, "small": 0.02, "tiny": 0.002}
@@ -165,34 +166,6 @@ def build_specs(phase: Phase, args) -> tuple[list[TrialSpec], dict]:
 def machine() -> dict:
     return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
             "processor": platform.processor() or platform.machine()}
-
-
-# What decides a trial's outcome: the simulator, the agents, the code that builds and runs trials, and the code
-# that turns a trial into its result.json (the analysis and the allocation tables it calls, and the recorder's
-# reader for trials over Zenoh). Reports, figures and the command line are left out, so editing them does not mark
-# the phases of a batch as mixed.
-TRIAL_SOURCES = ("world", "robot_agent", "tools/run/inproc.py", "tools/experiments/trials.py",
-                 "tools/experiments/experiments.py", "tools/experiments/calibrate.py", "tools/analysis/states.py",
-                 "tools/experiments/allocation.py", "tools/recording/reader.py", "tools/recording/recorder.py")
-
-
-def code_fingerprint(root: Path | None = None) -> dict:
-    """The git commit and a hash of the sources a trial runs (TRIAL_SOURCES), so mixed code versions show."""
-    import hashlib
-    import subprocess
-
-    root = root or Path(__file__).resolve().parents[2]
-    digest = hashlib.sha256()
-    files = [p for name in TRIAL_SOURCES for p in ([root / name] if name.endswith(".py") else (root / name).rglob("*"))]
-    for path in sorted(p for p in files if p.suffix in (".py", ".toml") and p.is_file()):
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
-    try:
-        commit = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"], capture_output=True,
-                                text=True, timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        commit = None
-    return {"git": commit, "sources_sha256": digest.hexdigest()[:16]}
 
 
 def command_line() -> str:

@@ -146,7 +146,7 @@ def test_time_scale_scales_every_period():
 
 
 def test_the_code_fingerprint_covers_what_runs_a_trial_not_the_reports(tmp_path):
-    from tools.experiments.experiments import code_fingerprint
+    from tools.experiments.provenance import code_fingerprint
 
     for name in ("world/sim.py", "world/scenarios/paper.toml", "robot_agent/agent.py", "tools/run/inproc.py",
                  "tools/analysis/states.py", "tools/experiments/report.py"):
