@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import sys
 import threading
 import warnings
@@ -126,6 +127,32 @@ def add_network(parser: argparse.ArgumentParser, listen: bool = False) -> None:
         parser.add_argument("--listen", type=endpoint, action="append", default=None, metavar="ENDPOINT",
                             help="Zenoh endpoint the world listens on (default: tcp/127.0.0.1:7447)")
     add_zenoh_config(parser)
+
+
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler's address, tcp://HOST:PORT."""
+    host, sep, port = text.removeprefix("tcp://").rpartition(":")
+    if not text.startswith("tcp://") or not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected a Dask scheduler address such as tcp://HOST:8786, got {text!r}")
+    return text
+
+
+def add_engine_options(parser: argparse.ArgumentParser) -> None:
+    """--jobs and --scheduler: where a batch of trials runs (tools/experiments/engine.py)."""
+    parser.add_argument("--jobs", type=positive_int, default=None, metavar="N",
+                        help="trials run at once on this machine, one single-threaded Dask worker process each "
+                             f"(default: the CPU count, {os.cpu_count() or 1}); an error with --scheduler")
+    parser.add_argument("--scheduler", type=scheduler_address, default=None, metavar="tcp://HOST:PORT",
+                        help="run the trials on the workers of this Dask scheduler (started with `dask scheduler` "
+                             "and `dask worker`, deploy/dask.md) instead of on local worker processes")
+
+
+def engine_settings(args) -> dict:
+    """Engine(**engine_settings(args)); --jobs with --scheduler is a UsageError."""
+    if args.jobs is not None and args.scheduler is not None:
+        raise UsageError("--jobs sets the local worker processes; with --scheduler the cluster's workers run the "
+                         "trials (give one of the two)")
+    return {"jobs": args.jobs, "scheduler": args.scheduler}
 
 
 def add_duration(parser: argparse.ArgumentParser, default_seconds: float) -> None:

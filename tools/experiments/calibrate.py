@@ -9,7 +9,7 @@ traversal with 3 robots on a circuit and about 6 with 4. A service slot is then 
 
 This command runs the static allocations m:(6-m) of six robots, m = 1..5 (so each circuit is measured with 1 to 5
 robots while the rest of the 6-robot group serves the other one), K repeats each with their own seeds, in
-parallel in-process (tools.experiments.trials.run_trials), and from each trial's result.json measures after the warm-up:
+parallel through the engine (tools.experiments.engine), and from each trial's result.json measures after the warm-up:
 
     c(n, m)   deliveries per simulated minute on circuit n
     i(n, m)   avoidances per traversal of the robots on circuit n: the sum of their avoidances during the
@@ -27,14 +27,30 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+if TYPE_CHECKING:
+    from tools.experiments.engine import Engine
 
 ROBOTS = 6
 PAPER_INTERFERENCE = {3: 4.0, 4: 6.0}   # Section 4.1: i(n, 3) ~ 4 and i(n, 4) ~ 6 avoidances per traversal
 TOLERANCE = 0.25                        # "within 25%" of the paper's figures
 AFTER_WARMUP, WHOLE_TRIAL, MIXED = "after the warm-up", "over the whole trial", "mixed"
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """What `vchain calibrate` runs: every option but where (the engine's) and how it prints."""
+    sim_seconds: float = 3600.0      # per trial, warm-up included
+    warmup_s: float = 300.0          # left out of c and i
+    repeats: int = 2                 # trials per allocation, each with its own seed
+    seed: int = 0
+    trials_dir: Path | None = None   # where the trials' files go; None: runs/calibrate-<date>-<time>
+    scenario: Path | None = None     # scenario TOML; None: the paper's
+    out: Path | None = None          # the calibration file to write, unless a trial failed
 
 
 # ---------------------------------------------------------------- the trials
@@ -260,30 +276,33 @@ def _json_ready(record: dict) -> dict:
 
 
 # ---------------------------------------------------------------- the command
-def run(args, sim_seconds: float, warmup_s: float, scenario) -> int:
-    """`vchain calibrate` once its options are checked: the trials, the table, the verdicts, the calibration file
-    (args.out) unless a trial failed; 1 when one did."""
+def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
+    """The trials, the table, the verdicts and the calibration file (options.out, unless a trial failed): the
+    record that `vchain calibrate` prints, with "failures" listing the trials that failed."""
     from tools.experiments.experiments import command_line
     from tools.experiments.provenance import code_fingerprint
-    from tools.experiments.trials import failures, run_trials
+    from tools.experiments.trials import failures
+    from world.protocol.scenario import load
 
-    trials_dir = args.trials_dir or Path("runs") / f"calibrate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    scenario_path = args.scenario.resolve() if args.scenario is not None else None
-    specs = build_specs(sim_seconds, warmup_s, args.repeats, args.seed, trials_dir, scenario_path)
+    trials_dir = options.trials_dir or Path("runs") / f"calibrate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    scenario_path = options.scenario.resolve() if options.scenario is not None else None
+    scenario = load(scenario_path)
+    specs = build_specs(options.sim_seconds, options.warmup_s, options.repeats, options.seed, trials_dir,
+                        scenario_path)
     code = code_fingerprint()   # before the trials: the sources they run
     started = time.monotonic()
     try:
-        results = run_trials(specs, args.jobs, desc="calibrate")
+        results = engine.run(specs, desc="calibrate")
     except KeyboardInterrupt:
         print(f"vchain calibrate: interrupted; finished trials are under {trials_dir}", file=sys.stderr)
         raise
-    failed = failures(results)
     ok = [r for r in results if "error" not in r]
     measured = measure(ok, tuple(scenario.referee.circuit_values), scenario.learning.punishment)
     record = {
         **measured,
-        "settings": {"robots": ROBOTS, "sim_hours": sim_seconds / 3600.0, "warmup_minutes": warmup_s / 60.0,
-                     "repeats": args.repeats, "trials": len(specs), "seed": args.seed, "jobs": args.jobs,
+        "settings": {"robots": ROBOTS, "sim_hours": options.sim_seconds / 3600.0,
+                     "warmup_minutes": options.warmup_s / 60.0, "repeats": options.repeats, "trials": len(specs),
+                     "seed": options.seed, "jobs": engine.jobs,
                      "scenario": None if scenario_path is None else str(scenario_path),
                      "allocations": [f"{h}:{l}" for h, l in allocations()],
                      "command": command_line(), "code": code,
@@ -293,17 +312,23 @@ def run(args, sim_seconds: float, warmup_s: float, scenario) -> int:
         "trials_dir": str(trials_dir),
         "failures": [{"trial": f"{f['spec']['group']}/trial {f['spec']['trial']}",
                       "error": (f["error"].strip().splitlines() or ["?"])[-1],
-                      "traceback": str(Path(f["spec"]["out_dir"]) / "error.txt")} for f in failed],
+                      "traceback": str(Path(f["spec"]["out_dir"]) / "error.txt")} for f in failures(results)],
         "out": None,
     }
-    if args.out is not None and not failed:
-        args.out.write_text(json.dumps(calibration_file(record), indent=1) + "\n")
-        record["out"] = str(args.out)
-    print(json.dumps(_json_ready(record), indent=1) if args.json else format_report(record))
+    if options.out is not None and not record["failures"]:
+        options.out.write_text(json.dumps(calibration_file(record), indent=1) + "\n")
+        record["out"] = str(options.out)
+    return record
+
+
+def print_calibration(record: dict, as_json: bool, out: Path | None) -> int:
+    """The record as the report (or JSON) on stdout, failures on stderr; 1 when a trial failed, else 0."""
+    print(json.dumps(_json_ready(record), indent=1) if as_json else format_report(record))
     for f in record["failures"]:
         print(f"FAILED calibrate/{f['trial']}: {f['error']} (traceback: {f['traceback']})", file=sys.stderr)
-    if failed:
-        unwritten = f"; {args.out} was not written" if args.out is not None else ""
-        print(f"vchain calibrate: {len(failed)} of {len(specs)} trial(s) failed{unwritten}", file=sys.stderr)
+    if record["failures"]:
+        unwritten = f"; {out} was not written" if out is not None else ""
+        print(f"vchain calibrate: {len(record['failures'])} of {record['settings']['trials']} trial(s) failed"
+              f"{unwritten}", file=sys.stderr)
         return 1
     return 0

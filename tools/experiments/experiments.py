@@ -18,15 +18,19 @@ import platform
 import shutil
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tools.errors import InputError
 from tools.experiments.provenance import code_fingerprint
-from tools.experiments.trials import ResumeMismatch, TrialSpec, failures, load_result, run_trials, trial_seed
+from tools.experiments.trials import ResumeMismatch, TrialSpec, failures, load_result, trial_seed
+
+if TYPE_CHECKING:
+    from tools.experiments.engine import Engine
 
 TIME_SCALES = {"paper": 1.0, "medium": 0.2, "small": 0.02, "tiny": 0.002}
 SWAPPED_HOURS = 5.0   # the paper gives 6.4's convergence period (50 min) but not its duration
@@ -61,6 +65,22 @@ ORDER = ("initial", "vacancy", "no-vacancy", "swap")
 NAMES = (*ORDER, "all", "calibrate")
 
 
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """What `vchain experiment` runs: every option but where (the engine's)."""
+    name: str                        # one of NAMES
+    trials: int = 20                 # per group
+    seed: int = 0                    # base seed: each trial's derives from it, the phase, the group and the index
+    out: Path = Path("experiments")
+    time_scale: float = 1.0          # every duration, convergence period and bin width times this
+    transport: str = "inproc"        # "inproc" | "zenoh"
+    resume: bool = False
+    source: Path | None = None       # where the earlier phase's trials are; None: out
+    calibration: Path | None = None  # measured c(n, m), copied to out/calibration.json
+    alpha: float = 0.10              # significance level of the t-tests
+    scenario: Path | None = None     # scenario TOML of every trial; None: the paper's
+
+
 # ---------------------------------------------------------------- building the specs
 def durations(phase: Phase, scale: float) -> dict[str, float]:
     seconds = phase.hours * 3600.0 * scale
@@ -73,19 +93,20 @@ def trial_dir(out: Path, experiment: str, group: str, trial: int) -> Path:
     return out / experiment / group / f"trial-{trial:03d}"
 
 
-def _spec(phase: Phase, group: str, trial: int, args, ids, d, **kw) -> TrialSpec:
+def _spec(phase: Phase, group: str, trial: int, options: ExperimentOptions, ids, d, **kw) -> TrialSpec:
     return TrialSpec(experiment=phase.name, group=group, trial=trial,
-                     seed=trial_seed(args.seed, f"{phase.name}:{group}", trial), robot_ids=tuple(ids),
+                     seed=trial_seed(options.seed, f"{phase.name}:{group}", trial), robot_ids=tuple(ids),
                      controller=kw.pop("controller", group), sim_seconds=d["sim_seconds"],
-                     stable_start=d["stable_start"], out_dir=trial_dir(args.out, phase.name, group, trial),
-                     bin_s=d["bin_s"], windows=(("early", 0.0, d["early_s"]),), transport=args.transport, **kw)
+                     stable_start=d["stable_start"], out_dir=trial_dir(options.out, phase.name, group, trial),
+                     bin_s=d["bin_s"], windows=(("early", 0.0, d["early_s"]),), transport=options.transport,
+                     scenario=options.scenario, **kw)
 
 
-def source_trials(phase: Phase, args) -> list[tuple[Path, dict]]:
+def source_trials(phase: Phase, options: ExperimentOptions) -> list[tuple[Path, dict]]:
     """The earlier phase's finished learning trials 0..trials-1, or an InputError naming what is missing."""
-    root = args.source or args.out
+    root = options.source or options.out
     found, lacking = [], []
-    for i in range(args.trials):
+    for i in range(options.trials):
         d = trial_dir(root, phase.source, "vc", i)
         result = load_result(d)
         ids = result["spec"]["robot_ids"] if result else []
@@ -95,9 +116,9 @@ def source_trials(phase: Phase, args) -> list[tuple[Path, dict]]:
             found.append((d, result))
     if lacking:
         shown = ", ".join(str(i) for i in lacking[:8]) + (" ..." if len(lacking) > 8 else "")
-        raise InputError(f"{phase.name} starts from the Q-tables that {phase.source} trials 0..{args.trials - 1} "
+        raise InputError(f"{phase.name} starts from the Q-tables that {phase.source} trials 0..{options.trials - 1} "
                          f"ended with, but {root / phase.source / 'vc'} lacks trial(s) {shown}; run `vchain "
-                         f"experiment {phase.source} --trials {args.trials} --out {root}` first")
+                         f"experiment {phase.source} --trials {options.trials} --out {root}` first")
     return found
 
 
@@ -118,31 +139,31 @@ def choose_removal(result: dict, which: str, rng: np.random.Generator) -> tuple[
     return best, f"no robot was dedicated to the {which}-value circuit; removed the one whose Q prefers it most"
 
 
-def build_specs(phase: Phase, args) -> tuple[list[TrialSpec], dict]:
-    d = durations(phase, args.time_scale)
+def build_specs(phase: Phase, options: ExperimentOptions) -> tuple[list[TrialSpec], dict]:
+    d = durations(phase, options.time_scale)
     specs: list[TrialSpec] = []
     notes: dict = {"removals": {}}
     if phase.name == "initial":
         ids = [f"r{i}" for i in range(phase.robots)]
-        for i in range(args.trials):
+        for i in range(options.trials):
             for group in phase.groups:
-                specs.append(_spec(phase, group, i, args, ids, d))
+                specs.append(_spec(phase, group, i, options, ids, d))
         return specs, notes
     if phase.name == "calibrate":
         for robots in (6, 5):
             ids = [f"r{i}" for i in range(robots)]
             for h in range(robots + 1):
                 group = f"static-{h}-{robots - h}"
-                for i in range(args.trials):
-                    specs.append(_spec(phase, group, i, args, ids, d, controller="static",
+                for i in range(options.trials):
+                    specs.append(_spec(phase, group, i, options, ids, d, controller="static",
                                        circuits=tuple([1] * h + [2] * (robots - h))))
         return specs, notes
-    for i, (src_dir, src) in enumerate(source_trials(phase, args)):
+    for i, (src_dir, src) in enumerate(source_trials(phase, options)):
         ids = list(src["spec"]["robot_ids"])
         values = list(src["values"])
         removed = None
         if phase.remove:
-            rng = np.random.default_rng(trial_seed(args.seed, f"{phase.name}:removal", i))
+            rng = np.random.default_rng(trial_seed(options.seed, f"{phase.name}:removal", i))
             removed, why = choose_removal(src, phase.remove, rng)
             ids.remove(removed)
             notes["removals"][i] = {"robot": removed, "why": why}
@@ -151,14 +172,14 @@ def build_specs(phase: Phase, args) -> tuple[list[TrialSpec], dict]:
         kw = dict(values=tuple(values), removed=removed, source=str(src_dir))
         for group in phase.groups:
             if group == "vc":
-                specs.append(_spec(phase, group, i, args, ids, d, qtables_in=src_dir / "qtables", **kw))
+                specs.append(_spec(phase, group, i, options, ids, d, qtables_in=src_dir / "qtables", **kw))
             elif group == "random":
-                specs.append(_spec(phase, group, i, args, ids, d, **kw))
+                specs.append(_spec(phase, group, i, options, ids, d, **kw))
             else:
                 high = 1 + int(np.argmax(values))
                 low = 2 if high == 1 else 1
                 circuits = tuple([high] * phase.static_high + [low] * (len(ids) - phase.static_high))
-                specs.append(_spec(phase, group, i, args, ids, d, circuits=circuits, **kw))
+                specs.append(_spec(phase, group, i, options, ids, d, circuits=circuits, **kw))
     return specs, notes
 
 
@@ -175,26 +196,26 @@ def command_line() -> str:
     return " ".join(argv)
 
 
-def run_phase(phase: Phase, args) -> list[dict]:
-    specs, notes = build_specs(phase, args)
+def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[dict]:
+    specs, notes = build_specs(phase, options)
     started = time.monotonic()
     meta = {"name": phase.name, "section": phase.section, "title": phase.title, "command": command_line(),
-            "seed": args.seed, "trials": args.trials, "jobs": args.jobs, "transport": args.transport,
-            "time_scale": args.time_scale, "durations": durations(phase, args.time_scale),
-            "robots": phase.robots, "groups": list(phase.groups), "source": phase.source,
+            "seed": options.seed, "trials": options.trials, "jobs": engine.jobs, "scheduler": engine.scheduler,
+            "transport": options.transport, "time_scale": options.time_scale,
+            "durations": durations(phase, options.time_scale), "robots": phase.robots, "groups": list(phase.groups),
+            "source": phase.source, "scenario": None if options.scenario is None else str(options.scenario),
             "started": datetime.now(timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
-            "code": code_fingerprint(),
-            "removals": notes["removals"], "alpha": args.alpha}
-    (args.out / phase.name).mkdir(parents=True, exist_ok=True)
+            "code": code_fingerprint(), "removals": notes["removals"], "alpha": options.alpha}
+    (options.out / phase.name).mkdir(parents=True, exist_ok=True)
     try:
-        results = run_trials(specs, args.jobs, desc=f"{phase.name} ({phase.section})", resume=args.resume)
+        results = engine.run(specs, desc=f"{phase.name} ({phase.section})", resume=options.resume)
     except ResumeMismatch as exc:
         raise InputError(str(exc)) from None
     meta["wall_seconds"] = time.monotonic() - started
     meta["failures"] = len(failures(results))
-    (args.out / phase.name / "experiment.json").write_text(json.dumps(meta, indent=1))
+    (options.out / phase.name / "experiment.json").write_text(json.dumps(meta, indent=1))
     if phase.name == "calibrate":
-        write_calibration(args.out, results)
+        write_calibration(options.out, results)
     return results
 
 
@@ -209,43 +230,44 @@ def write_calibration(out: Path, results: list[dict]) -> None:
     (out / "calibration.json").write_text(json.dumps(record, indent=1))
 
 
-def run(args) -> int:
-    """`vchain experiment NAME` once its options are checked: the phases in order into args.out, the report after
-    each; 1 when a trial failed (later phases are then not run)."""
+def run_experiment(options: ExperimentOptions, engine: Engine) -> int:
+    """`vchain experiment NAME` once its options are checked: the phases in order into options.out, the report
+    after each; 1 when a trial failed (later phases are then not run)."""
     from tools.experiments import report
 
-    names = list(ORDER) if args.name == "all" else [args.name]
+    names = list(ORDER) if options.name == "all" else [options.name]
     first = PHASES.get(names[0])
     if first is not None and first.source is not None:
-        source_trials(first, args)   # fail early, before any work, if the earlier phase is missing
-    args.out.mkdir(parents=True, exist_ok=True)
-    if args.calibration is not None and args.calibration.resolve() != (args.out / "calibration.json").resolve():
-        shutil.copyfile(args.calibration, args.out / "calibration.json")
-    if args.name == "all":
-        args.source = None   # each phase starts from the one before it, in OUT
-    status = 0
+        source_trials(first, options)   # fail early, before any work, if the earlier phase is missing
+    options.out.mkdir(parents=True, exist_ok=True)
+    if options.calibration is not None and \
+            options.calibration.resolve() != (options.out / "calibration.json").resolve():
+        shutil.copyfile(options.calibration, options.out / "calibration.json")
+    if options.name == "all":
+        options = replace(options, source=None)   # each phase starts from the one before it, in OUT
     failed_all: list[dict] = []
     try:
         for name in names:
-            phase = PHASES.get(name, CALIBRATE)
-            results = run_phase(phase, args)
-            failed = failures(results)
+            failed = failures(run_phase(PHASES.get(name, CALIBRATE), options, engine))
             failed_all += failed
-            report.build(args.out, alpha=args.alpha)
+            report.build(options.out, alpha=options.alpha)
             if failed:
-                status = 1
                 break
     except KeyboardInterrupt:
-        print(f"vchain experiment: interrupted; finished trials are kept under {args.out} "
+        print(f"vchain experiment: interrupted; finished trials are kept under {options.out} "
               f"(run again with --resume)", file=sys.stderr)
         raise
-    for f in failed_all:
+    _say_failures(failed_all, later=options.name == "all")
+    print(f"report: {options.out / 'report.md'}")
+    return 1 if failed_all else 0
+
+
+def _say_failures(failed: list[dict], later: bool) -> None:
+    for f in failed:
         spec = f["spec"]
         last = f["error"].strip().splitlines()[-1] if f["error"].strip() else "?"
         print(f"FAILED {spec['experiment']}/{spec['group']}/trial {spec['trial']}: {last} "
               f"(traceback: {Path(spec['out_dir']) / 'error.txt'})", file=sys.stderr)
-    if failed_all:
-        later = "; later phases were not run" if args.name == "all" and names[-1] != failed_all[-1]["spec"]["experiment"] else ""
-        print(f"vchain experiment: {len(failed_all)} trial(s) failed{later}", file=sys.stderr)
-    print(f"report: {args.out / 'report.md'}")
-    return status
+    if failed:
+        skipped = "; later phases were not run" if later and ORDER[-1] != failed[-1]["spec"]["experiment"] else ""
+        print(f"vchain experiment: {len(failed)} trial(s) failed{skipped}", file=sys.stderr)

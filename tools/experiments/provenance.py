@@ -1,6 +1,7 @@
 """What code a trial ran: the sources that decide its outcome, their hash, and the git commit."""
 from __future__ import annotations
 
+import functools
 import hashlib
 import subprocess
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 # reader for trials over Zenoh). Reports, figures and the command line are left out, so editing them does not mark
 # the phases of a batch as mixed.
 TRIAL_SOURCES = ("world", "robot_agent", "tools/run/inproc.py", "tools/experiments/trials.py",
+                 "tools/experiments/remote.py", "tools/experiments/engine.py",
                  "tools/experiments/experiments.py", "tools/experiments/calibrate.py", "tools/analysis/states.py",
                  "tools/experiments/allocation.py", "tools/recording/reader.py", "tools/recording/recorder.py")
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,6 +26,12 @@ def sources_sha256(root: Path | None = None) -> str:
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
+
+
+@functools.cache
+def own_sources_sha256() -> str:
+    """sources_sha256() of this process's install, computed once (a worker checks every task against it)."""
+    return sources_sha256()
 
 
 def code_fingerprint(root: Path | None = None) -> dict:

@@ -13,26 +13,20 @@ in-process transport, or as real processes over Zenoh through `vchain run`) and 
 - `events.msgpack.gz`  the world's event payloads in publish order, for re-analysis.
 - `error.txt`     the traceback, if the trial raised (and then no result.json).
 
-`run_trials(specs, jobs, desc)` runs many specs in a spawn-context process pool with a progress bar; failures are
-returned as {"spec", "error"} entries, never dropped.
+Batches of trials go through the engine (tools/experiments/engine.py), which runs each trial on a Dask worker
+in a scratch directory (tools/experiments/remote.py) and writes its files back here.
 """
 from __future__ import annotations
 
-import ctypes
 import gzip
 import json
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
-import traceback
 import zlib
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, fields, replace
-from multiprocessing import get_context
 from pathlib import Path
 
 import msgpack
@@ -127,8 +121,12 @@ def trial_seed(base_seed: int, experiment: str, trial: int) -> int:
 
 
 # ---------------------------------------------------------------- one trial
-def run_trial(spec: TrialSpec) -> dict:
-    """Run one trial, write its files (see the module docstring) and return the result record."""
+def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None) -> dict:
+    """Run one trial, write its files (see the module docstring) and return the result record.
+
+    `record_as` is the spec result.json records instead of `spec`: the client's, with its paths, when a worker runs
+    the trial in a scratch directory with the same inputs.
+    """
     out = Path(spec.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for stale in (RESULT_FILE, ERROR_FILE):
@@ -143,6 +141,8 @@ def run_trial(spec: TrialSpec) -> dict:
         payloads, avoidances, tallies = _run_zenoh(spec)
     events = [wire.decode(p) for p in payloads]
     result = build_result(spec, scenario, events, avoidances, tallies)
+    if record_as is not None:
+        result["spec"] = record_as.to_json()
     with open(out / EVENTS_FILE, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
         f.write(msgpack.packb(payloads, use_bin_type=True))
     _write_json(out / TIMING_FILE, {"wall_seconds": time.monotonic() - started, "transport": spec.transport})
@@ -378,40 +378,14 @@ def load_events(trial_dir: Path) -> list:
 
 
 # ---------------------------------------------------------------- many trials
-def _run_one(spec: TrialSpec) -> dict:
-    """Worker entry: a result, or the traceback (also written to the trial's error.txt)."""
-    try:
-        return run_trial(spec)
-    except Exception:
-        return _failure(spec, traceback.format_exc())
-
-
-def _failure(spec: TrialSpec, text: str) -> dict:
+def failure(spec: TrialSpec, text: str) -> dict:
+    """The record of a trial that did not finish; its text (a traceback) also goes to the trial's error.txt."""
     try:
         Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
         (Path(spec.out_dir) / ERROR_FILE).write_text(text)
     except OSError:
         pass
     return {"spec": spec.to_json(), "error": text}
-
-
-def _worker_init() -> None:
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    # Ctrl-C reaches the whole process group: the parent alone decides, and terminates the workers.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
-
-
-def _die_with_parent() -> None:
-    """Ask Linux to SIGTERM this worker when the batch process dies, so a killed batch leaves no orphans."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):   # not Linux: orphans finish their trial and exit
-        pass
-
-
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def finished_result(spec: TrialSpec) -> dict | None:
@@ -435,79 +409,6 @@ def _comparable(record: dict) -> dict:
 
 def failures(results: list[dict]) -> list[dict]:
     return [r for r in results if "error" in r]
-
-
-def run_trials(specs: list[TrialSpec], jobs: int | None = None, desc: str = "trials",
-               resume: bool = False) -> list[dict]:
-    """Run the specs, `jobs` at a time in spawn-context worker processes; results in spec order.
-
-    A failed trial comes back as {"spec", "error"} (its traceback also in its error.txt). With `resume`, a trial
-    whose result.json exists is not run again. On Ctrl-C the running trials are stopped and the finished ones'
-    files stay.
-    """
-    from tools.run.progress import progress_bar
-
-    jobs = max(1, jobs or os.cpu_count() or 1)
-    results: list[dict | None] = [None] * len(specs)
-    if resume:
-        for i, spec in enumerate(specs):
-            results[i] = finished_result(spec)
-    todo = [i for i, r in enumerate(results) if r is None]
-    with progress_bar(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="trial") as bar:
-        def done(i: int, result: dict) -> None:
-            results[i] = result
-            bar.update(1)
-            failed = sum(1 for r in results if r is not None and "error" in r)
-            if failed:
-                bar.set_postfix_str(f"{failed} failed")
-
-        if jobs == 1 or len(todo) <= 1:
-            for i in todo:
-                done(i, _run_one(specs[i]))
-        else:
-            _run_pool(specs, todo, jobs, done)
-    return results   # type: ignore[return-value]
-
-
-def _run_pool(specs, todo, jobs, done) -> None:
-    # SIGTERM stops a batch like Ctrl-C does: finished trials stay, running ones are terminated.
-    previous = signal.signal(signal.SIGTERM, _interrupt) if _in_main_thread() else None
-    try:
-        _run_in_pool(specs, todo, jobs, done)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-
-
-def _in_main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
-def _run_in_pool(specs, todo, jobs, done) -> None:
-    executor = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=get_context("spawn"),
-                                   initializer=_worker_init)
-    futures = {executor.submit(_run_one, specs[i]): i for i in todo}
-    try:
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                i = futures[future]
-                try:
-                    done(i, future.result())
-                except BrokenProcessPool as exc:
-                    done(i, _failure(specs[i], f"the worker process running this trial died: {exc!r}\n"))
-                except Exception:
-                    done(i, _failure(specs[i], traceback.format_exc()))
-    except BaseException:   # Ctrl-C: cancel what has not started, stop what runs; finished files stay
-        for future in futures:
-            future.cancel()
-        for process in list(getattr(executor, "_processes", {}).values()):
-            if process.is_alive():
-                process.terminate()
-        executor.shutdown(wait=True, cancel_futures=True)
-        raise
-    executor.shutdown(wait=True)
 
 
 def with_dir(spec: TrialSpec, out_dir: Path) -> TrialSpec:

@@ -1,7 +1,7 @@
 """Fuzzing the command line in-process: random argv for every subcommand gives help (0), one line on stderr and
 exit status 2, or reaches the point where the command would start its work; never a traceback.
 
-Work is stubbed at its edges (Zenoh sessions, child processes, trial pools, simulations, the viewer's server),
+Work is stubbed at its edges (Zenoh sessions, child processes, the trial engine, simulations, the viewer's server),
 so valid input ends in `Reached` instead of a run.
 """
 from __future__ import annotations
@@ -52,8 +52,8 @@ def _option_tokens(parser: argparse.ArgumentParser) -> list[str]:
 FILES = ["missing.mcap", "text.mcap", "empty.mcap", "adir", "qt.json", "bad.toml", "out/x.mcap", "."]
 VALUES = ["0", "-1", "1", "2", "6", "1.5", "1e308", "-0", "nan", "inf", "-inf", "x", "", " ", "3:3", "4:3", "1:2:3",
           "r0", "r1", "r999999", "robot3", "r0,r1", "r0,r0", "17,14", "14", "1,nan", "circuit1=14", "circuit2=x",
-          "circuit1", "tcp/127.0.0.1:9", "127.0.0.1:9", "tcp/", "a b", "ns/ok", "ns//bad", "--", "-", "--bogus",
-          "-h", "--help", "6.1", "all", "zenoh", "inproc", "\u00e9\u00e8", "\x00"]
+          "circuit1", "tcp/127.0.0.1:9", "127.0.0.1:9", "tcp/", "tcp://127.0.0.1:9", "tcp://:1", "a b", "ns/ok",
+          "ns//bad", "--", "-", "--bogus", "-h", "--help", "6.1", "all", "zenoh", "inproc", "\u00e9\u00e8", "\x00"]
 safe_text = st.text(max_size=12).filter(lambda t: not t.startswith(("/", "~")) and ".." not in t and "\x00" not in t)
 
 
@@ -69,16 +69,15 @@ def stubbed_edges(tmp_path):
     """Every way a command starts real work ends in Reached; nothing touches signals, logging or the cwd."""
     import zenoh
 
-    from tools.experiments import experiments, trials
+    from tools.experiments import engine
     from tools.recording import view
     from tools.run import inproc
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(zenoh, "open", _stop)
         mp.setattr(subprocess, "Popen", _stop)
-        mp.setattr(trials, "run_trials", _stop)
-        mp.setattr(trials, "ProcessPoolExecutor", _stop)
-        mp.setattr(experiments, "run_trials", _stop)
+        mp.setattr(engine.Engine, "run", _stop)         # a batch of trials
+        mp.setattr(engine, "_connect", _stop)           # --scheduler: the engine connects when it opens
         mp.setattr(inproc, "run_inproc", _stop)   # also what bench runs: it imports it where it runs it
         mp.setattr(view, "start_server", _stop)
         mp.setattr(signal, "signal", lambda *_: None)

@@ -214,6 +214,8 @@ def test_a_tiny_real_run_writes_a_calibration_file(tmp_path):
     (["--warmup-minutes", "60"], "leaves nothing"),
     (["--out", "/nonexistent-dir/c.json"], "no such directory"),
     (["--scenario", "/nonexistent.toml"], "no such scenario file"),
+    (["--scheduler", "localhost"], "expected a Dask scheduler address"),
+    (["--jobs", "1", "--scheduler", "tcp://127.0.0.1:8786"], "with --scheduler"),
 ])
 def test_bad_input_exits_2_with_one_line(args, fragment):
     result = vchain("calibrate", *args)

@@ -6,6 +6,7 @@ import csv
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -97,9 +98,22 @@ def test_vacancy_without_initials_q_tables_exits_2(tmp_path):
     (["experiment", "initial", "--time-scale", "huge"], "expected a number"),
     (["experiment", "initial", "--hours", "0"], "simulated hours"),
     (["experiment", "initial", "--hours", "1", "--time-scale", "2"], "not allowed with"),
+    (["experiment", "initial", "--scheduler", "127.0.0.1:8786"], "expected a Dask scheduler address"),
+    (["experiment", "initial", "--scheduler", "tcp://host:port"], "expected a Dask scheduler address"),
+    (["experiment", "initial", "--jobs", "2", "--scheduler", "tcp://127.0.0.1:8786"], "with --scheduler"),
 ])
 def test_bad_arguments_exit_2(args, fragment):
     one_line_error(vchain(*args), fragment)
+
+
+def test_a_scheduler_nobody_listens_on_exits_2_within_seconds(tmp_path):
+    from world.protocol.session import free_port
+
+    address = f"tcp://127.0.0.1:{free_port()}"
+    started = time.monotonic()
+    result = vchain("experiment", "initial", "--scheduler", address, "--out", str(tmp_path / "o"))
+    one_line_error(result, f"cannot reach a Dask scheduler at {address}")
+    assert time.monotonic() - started < 15 and not (tmp_path / "o").exists()
 
 
 def test_out_being_a_file_exits_2(tmp_path):

@@ -3,16 +3,17 @@ and check the paper's Eqs. 3 and 4 (tools/experiments/calibrate.py)."""
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
-from tools.cli.args import UsageError, load_scenario, non_negative_float, positive_float, positive_int
-from tools.experiments import calibrate
-from tools.experiments.calibrate import ROBOTS
+from tools.cli.args import (UsageError, add_engine_options, engine_settings, load_scenario, non_negative_float,
+                            positive_float, positive_int)
+from tools.experiments.calibrate import ROBOTS, CalibrationOptions, print_calibration, run_calibration
+from tools.experiments.engine import Engine
 
 HELP = "measure c(n, m), interference i(n, m) and slot values; check Eqs. 3 and 4"
 DESCRIPTION = (
-    "Run the static allocations m:6-m of six robots (m = 1..5), --repeats times each, in parallel in-process, and "
+    "Run the static allocations m:6-m of six robots (m = 1..5), --repeats times each, in parallel (on local "
+    "Dask worker processes, or on a Dask cluster's with --scheduler), and "
     "measure per circuit n and robot count m after the warm-up: deliveries per minute c(n, m), avoidances per "
     "traversal i(n, m), the slot value s(n, m) = r_n - p i(n, m) (Eq. 2) and the marginal slot value (c(n, m) - "
     "c(n, m-1)) r_n (Eq. 1). Prints the table and PASS/FAIL for Eq. 3, Eq. 4 and i(n, 3), i(n, 4) within 25% of "
@@ -30,8 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "%(default)g)")
     parser.add_argument("--repeats", type=positive_int, default=2, metavar="K",
                         help="trials per allocation, each with its own seed (default: %(default)s)")
-    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="N",
-                        help="trials run at once, one process each (default: the CPU count, %(default)s)")
+    add_engine_options(parser)
     parser.add_argument("--seed", type=int, default=0, metavar="S",
                         help="base seed; each trial's seed derives from it, the allocation and the repeat "
                              "(default: %(default)s)")
@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------- the trials
 
 
-def _validate(args) -> tuple[float, float, object]:
+def _validate(args) -> tuple[float, float]:
     sim_seconds = args.sim_seconds if args.sim_seconds is not None else (args.sim_hours or 1.0) * 3600.0
     warmup_s = args.warmup_minutes * 60.0
     if warmup_s >= sim_seconds:
@@ -69,9 +69,13 @@ def _validate(args) -> tuple[float, float, object]:
     if len(scenario.start_poses) < ROBOTS:
         raise UsageError(f"calibration needs start poses for {ROBOTS} robots, {args.scenario} has "
                          f"{len(scenario.start_poses)}")
-    return sim_seconds, warmup_s, scenario
+    return sim_seconds, warmup_s
 
 
 def main(args) -> int:
-    sim_seconds, warmup_s, scenario = _validate(args)
-    return calibrate.run(args, sim_seconds, warmup_s, scenario)
+    sim_seconds, warmup_s = _validate(args)
+    options = CalibrationOptions(sim_seconds=sim_seconds, warmup_s=warmup_s, repeats=args.repeats, seed=args.seed,
+                                 trials_dir=args.trials_dir, scenario=args.scenario, out=args.out)
+    with Engine(**engine_settings(args)) as engine:
+        record = run_calibration(options, engine)
+    return print_calibration(record, as_json=args.json, out=args.out)

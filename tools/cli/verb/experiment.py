@@ -3,16 +3,16 @@ report."""
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
-from tools.cli.args import UsageError, positive_int
-from tools.experiments import experiments
+from tools.cli.args import UsageError, add_engine_options, engine_settings, positive_int
 from tools.experiments.allocation import load_calibration
-from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES
+from tools.experiments.engine import Engine
+from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES, ExperimentOptions, run_experiment
 
 HELP = "the paper's experiments (6.1-6.4) in parallel, with report"
-DESCRIPTION = ("Run the paper's experiments as batches of trials in parallel, then write per-trial JSON, CSVs, "
+DESCRIPTION = ("Run the paper's experiments as batches of trials in parallel (on local Dask worker processes, or on "
+               "a Dask cluster's with --scheduler), then write per-trial JSON, CSVs, "
                "figures and report.md (the paper's numbers next to ours, with a t-test per claim) into --out.")
 
 
@@ -46,8 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "order, each from the Q-tables of the one before), or calibrate (every static "
                              "allocation of 6 and 5 robots, for c(n, m) and the best static line)")
     parser.add_argument("--trials", type=positive_int, default=20, help="trials per group (default: %(default)s)")
-    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
-                        help="trials run at once, one process each (default: the CPU count, %(default)s)")
+    add_engine_options(parser)
     parser.add_argument("--seed", type=int, default=0,
                         help="base seed; each trial's seed derives from it, the experiment, the group and the "
                              "trial index (default: %(default)s)")
@@ -91,4 +90,11 @@ def main(args) -> int:
             load_calibration(args.calibration)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    return experiments.run(args)
+    with Engine(**engine_settings(args)) as engine:
+        return run_experiment(options_from(args), engine)
+
+
+def options_from(args) -> ExperimentOptions:
+    return ExperimentOptions(name=args.name, trials=args.trials, seed=args.seed, out=args.out,
+                             time_scale=args.time_scale, transport=args.transport, resume=args.resume,
+                             source=args.source, calibration=args.calibration, alpha=args.alpha)
