@@ -1,5 +1,6 @@
 """The engine with real processes: a worker of a `dask scheduler` + `dask worker` cluster killed with -9 in the
-middle of a batch, and `vchain experiment` stopped by SIGTERM, SIGINT or SIGKILL to its parent process alone."""
+middle of a batch, and `vchain experiment` stopped by SIGTERM, SIGINT or SIGKILL to its parent process alone, or by
+Ctrl-C (SIGINT to its process group)."""
 from __future__ import annotations
 
 import os
@@ -147,11 +148,15 @@ def uninterrupted(tmp_path_factory):
     return root / "out", trial_files(root / "reference")
 
 
-def start_batch(out: Path) -> subprocess.Popen:
-    """The batch as a shell starts a background job: with SIGINT ignored (Python then installs no handler)."""
+def start_batch(out: Path, terminal: bool = False) -> subprocess.Popen:
+    """The batch as a shell starts a background job, with SIGINT ignored (Python then installs no handler); or,
+    `terminal`, as the foreground job of a terminal, in a process group of its own that Ctrl-C signals."""
+    if terminal:
+        options: dict = {"start_new_session": True}
+    else:
+        options = {"preexec_fn": lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)}
     return subprocess.Popen(vchain_argv(*EXPERIMENT, "--out", out), stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, **options)
 
 
 def children(pid: int) -> set[int]:
@@ -173,14 +178,18 @@ def first_result_then_workers(batch_process: subprocess.Popen, out: Path) -> set
     return workers
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_to_the_parent_stops_the_batch_and_resume_finishes_it(uninterrupted, sig):
+@pytest.mark.parametrize("sig, terminal", [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGINT, True)],
+                         ids=["SIGTERM to the parent", "SIGINT to the parent", "Ctrl-C: SIGINT to the group"])
+def test_a_signal_stops_the_batch_and_resume_finishes_it(uninterrupted, sig, terminal):
     out, reference = uninterrupted
     shutil.rmtree(out, ignore_errors=True)
-    batch_process = start_batch(out)
+    batch_process = start_batch(out, terminal)
     workers = first_result_then_workers(batch_process, out)
     sent = time.monotonic()
-    batch_process.send_signal(sig)
+    if terminal:   # the workers get it too: they must leave the stopping to the parent, without tracebacks
+        os.killpg(batch_process.pid, sig)
+    else:
+        batch_process.send_signal(sig)
     try:
         status = batch_process.wait(STOPPED_WITHIN_S)
     except subprocess.TimeoutExpired:
@@ -188,6 +197,7 @@ def test_a_signal_to_the_parent_stops_the_batch_and_resume_finishes_it(uninterru
         raise AssertionError(f"still running {STOPPED_WITHIN_S} s after {sig.name}") from None
     stderr = batch_process.stderr.read().decode()
     assert status == 130 and "interrupted; finished trials are kept" in stderr, stderr[-2000:]
+    assert "Traceback" not in stderr and " ERROR " not in stderr, stderr[-3000:]
     wait_until(lambda: not any(running(w) for w in workers), 5, "the worker processes to exit")
     assert len(results_in(out)) < 4, f"the batch finished within {time.monotonic() - sent:.1f} s of the signal"
     vchain(*EXPERIMENT, "--out", out, "--resume", check=True, timeout=300)

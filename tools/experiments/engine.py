@@ -13,9 +13,10 @@ per trial; then the trial fails).
 
 While an engine is open, SIGINT (even when the shell started us with it ignored, as it does background jobs) and
 SIGTERM raise KeyboardInterrupt: the batch's futures are cancelled and the local cluster is closed, its workers
-killed after STOP_TIMEOUT_S; finished trials' files stay, and `--resume` carries on. A local worker process exits
-at once when this process dies, even by SIGKILL (Dask's AsyncProcess watches a pipe from its parent). Trials
-already running on a remote cluster's workers run to their end there; their results are dropped.
+killed after STOP_TIMEOUT_S; finished trials' files stay, and `--resume` carries on. The local workers ignore
+SIGINT (a terminal's Ctrl-C reaches them too; this process decides), and each exits at once when this process
+dies, even by SIGKILL (Dask's AsyncProcess watches a pipe from its parent). Trials already running on a remote
+cluster's workers run to their end there; their results are dropped.
 """
 from __future__ import annotations
 
@@ -77,7 +78,7 @@ class Engine:
         results: list[dict | None] = [finished_result(s) if resume else None for s in specs]
         todo = [i for i, r in enumerate(results) if r is None]
         if todo:
-            self._ensure_client()   # before the bar, so that its rate is the trials'
+            self.start()   # before the bar, so that its rate is the trials'
         with progress_bar(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="trial") as bar:
             def done(i: int, result: dict) -> None:
                 results[i] = result
@@ -93,7 +94,7 @@ class Engine:
     def _run_todo(self, specs: list[TrialSpec], todo: list[int], done) -> None:
         from distributed import as_completed
 
-        client = self._ensure_client()
+        client = self.start()
         futures = {}
         for i in todo:
             spec = specs[i]
@@ -114,7 +115,8 @@ class Engine:
             raise
 
     # ------------------------------------------------------------ the cluster
-    def _ensure_client(self):
+    def start(self):
+        """Start the local cluster now (else the first batch does); the Dask client."""
         if self._client is None:
             self._cluster, self._client = _local_cluster(self.jobs)   # type: ignore[arg-type]
         return self._client
@@ -167,22 +169,38 @@ def _collect(spec: TrialSpec, future) -> dict:
         return failure(spec, traceback.format_exc())
 
 
+# Without a dashboard nobody reads the workers' statistical profiler (a thread sampling the running trial's stack
+# every 10 ms) or their fine-grained monitors: off, and slower, they cost about 2% of a core instead of 10% (an idle
+# two-worker cluster, measured). Nannies hand this to every worker process they start, restarted ones too.
+# And each worker runs this module's dask_setup when it starts (a Dask preload).
+LOCAL_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.interval": "2s",
+                "distributed.admin.tick.interval": "100ms", "distributed.worker.preload": [__name__]}
+
+
+def dask_setup(worker) -> None:
+    """A local worker ignores SIGINT: Ctrl-C reaches the terminal's whole process group, and the client alone
+    decides (it stops the batch and kills the workers); a worker would die printing Dask's tracebacks."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _local_cluster(jobs: int):
     """An embedded LocalCluster of `jobs` single-threaded worker processes, and its client."""
+    import dask
     from distributed import Client, LocalCluster
 
     _quiet_dask()
     # No dashboard, and the scheduler's bare HTTP server on a free loopback port, not 8787 (which another cluster
     # may hold: Dask then warns). memory_limit=0: no pausing or restarting workers at a share of this machine's
     # memory, as with plain processes.
-    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, memory_limit=0,
-                           silence_logs=logging.ERROR)
-    try:
-        return cluster, Client(cluster, set_as_default=False)
-    except BaseException:
-        cluster.close()
-        raise
+    with dask.config.set(LOCAL_CONFIG):
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, memory_limit=0,
+                               silence_logs=logging.ERROR)
+        try:
+            return cluster, Client(cluster, set_as_default=False)
+        except BaseException:
+            cluster.close()
+            raise
 
 
 def _connect(address: str):
