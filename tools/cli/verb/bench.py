@@ -1,5 +1,6 @@
 """`vchain bench`: ticks per second and real-time factor on this machine, in-process, over Zenoh and on the bare
-Zenoh floor; recorder throughput; an agent's peak memory."""
+Zenoh floor; recorder throughput; an agent's peak memory. `vchain bench --engine`: trials per hour through the
+trial engine against bare processes."""
 from __future__ import annotations
 
 import argparse
@@ -11,11 +12,13 @@ from tools.bench.scaling import (DEFAULT_INPROC, DEFAULT_REPEATS, DEFAULT_ZENOH,
                                  QUICK_INPROC, QUICK_SIM_SECONDS, QUICK_ZENOH, BenchError, BenchPlan, format_table,
                                  plot_scaling, run_benchmark)
 from tools.cli.args import UsageError, positive_float, positive_int
+from tools.experiments import throughput
 
 HELP = "ticks per second and real-time factor on this machine"
 DESCRIPTION = ("Ticks per second and real-time factor in-process, over Zenoh lockstep (agents as processes) and on "
                "the bare Zenoh lockstep floor for several robot counts; recorder throughput; an agent's peak "
-               "memory. Progress on stderr.")
+               "memory. With --engine instead: trials per hour through the trial engine (Dask, a local cluster) "
+               "against the same trials in bare spawned processes, and the engine's cost in %. Progress on stderr.")
 
 
 def robot_counts(text: str) -> tuple[int, ...]:
@@ -51,6 +54,40 @@ def add_arguments(parser) -> None:
                              f"the median (default: {DEFAULT_REPEATS}, with --quick 1)")
     parser.add_argument("--no-recorder", action="store_true", help="skip the recorder throughput run")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    engine = parser.add_argument_group("trials per hour (--engine)")
+    engine.add_argument("--engine", action="store_true",
+                        help="measure trials per hour through the trial engine against bare processes instead; "
+                             "--sim-seconds is then per trial (default: "
+                             f"{throughput.DEFAULT_SIM_SECONDS:g}) and --repeats counts the runs of each "
+                             "(default: 3)")
+    engine.add_argument("--trials", type=positive_int, default=None, metavar="N",
+                        help=f"with --engine: trials per run (default: {throughput.DEFAULT_TRIALS})")
+    engine.add_argument("--jobs", type=positive_int, default=None, metavar="N",
+                        help="with --engine: worker processes of each runner (default: the CPU count)")
+
+
+TICKS_ONLY = ("png", "robots", "inproc_robots", "zenoh_robots", "quick", "no_recorder")
+
+
+def throughput_plan(args) -> throughput.ThroughputPlan:
+    given = [name for name in TICKS_ONLY if getattr(args, name)]
+    if given:
+        raise UsageError(f"--{given[0].replace('_', '-')} is for the ticks bench, not for --engine")
+    defaults = throughput.ThroughputPlan()
+    return throughput.ThroughputPlan(jobs=args.jobs or defaults.jobs, trials=args.trials or defaults.trials,
+                                     sim_seconds=args.sim_seconds or defaults.sim_seconds,
+                                     repeats=args.repeats or defaults.repeats, seed=args.seed)
+
+
+def engine_main(args) -> int:
+    plan = throughput_plan(args)
+    try:
+        records = throughput.measure(plan, say=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
+    except throughput.ThroughputError as exc:
+        print(f"vchain bench: error: {exc}", file=sys.stderr)
+        return 1
+    print("\n".join(json.dumps(r) for r in records) if args.json else throughput.format_table(records))
+    return 0
 
 
 def plan_from_args(args) -> BenchPlan:
@@ -63,6 +100,10 @@ def plan_from_args(args) -> BenchPlan:
 
 
 def main(args) -> int:
+    if args.engine:
+        return engine_main(args)
+    if args.trials is not None or args.jobs is not None:
+        raise UsageError("--trials and --jobs are for --engine")
     if args.png is not None and not args.png.parent.is_dir():
         raise UsageError(f"--png {args.png}: no such directory {args.png.parent}")
     plan = plan_from_args(args)
