@@ -130,7 +130,7 @@ class Engine:
         finally:
             if cluster is not None:
                 if interrupted:   # a worker in mid-trial would take Dask's 4 s grace period to stop
-                    _quiet_dask(logging.ERROR)   # its warning that it kills them is what was asked for
+                    _quiet_dask(logging.CRITICAL)   # its complaints about the workers it kills are expected
                     cluster.sync(_kill_workers, list(cluster.workers.values()))
                 cluster.close()
 
@@ -191,11 +191,13 @@ def _local_cluster(jobs: int):
     _quiet_dask()
     # No dashboard, and the scheduler's bare HTTP server on a free loopback port, not 8787 (which another cluster
     # may hold: Dask then warns). memory_limit=0: no pausing or restarting workers at a share of this machine's
-    # memory, as with plain processes.
+    # memory, as with plain processes. The worker processes log nothing below CRITICAL: their lines would land in
+    # the progress bar (a worker being stopped mid-heartbeat logs a traceback), and whatever goes wrong with a
+    # trial comes back to the client as its failure.
     with dask.config.set(LOCAL_CONFIG):
         cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, memory_limit=0,
-                               silence_logs=logging.ERROR)
+                               silence_logs=logging.CRITICAL)
         try:
             return cluster, Client(cluster, set_as_default=False)
         except BaseException:
