@@ -262,3 +262,15 @@ def test_walls_listed_beside_a_layout_that_makes_others_are_refused():
                                            ({"kind": "block", "end_width": 0.0}, "end_width")])
 def test_a_bad_layout_names_its_field(layout, field):
     assert field in error_of({"layout": layout})
+
+
+def test_a_packaged_scenario_loads_by_its_name_and_a_missing_one_lists_them(tmp_path, monkeypatch):
+    from world.protocol.scenario import packaged_names, scenario_path
+
+    assert "paper" in packaged_names() and load("paper") == PAPER
+    assert scenario_path("paper").name == "paper.toml"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper").write_text('name = "local"\n')   # a file of that name here comes first
+    assert scenario_path("paper") == tmp_path.joinpath("paper").relative_to(tmp_path)
+    with pytest.raises(ScenarioError, match="packaged: .*paper"):
+        load("no-such-world")

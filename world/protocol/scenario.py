@@ -297,15 +297,34 @@ def from_dict(table: dict) -> Scenario:
     return validate(_apply_layout(_build(Scenario, table, ""), table))
 
 
+PACKAGED = Path(__file__).resolve().parent.parent / "scenarios"   # world/scenarios/NAME.toml
+
+
+def packaged_names() -> list[str]:
+    return sorted(p.stem for p in PACKAGED.glob("*.toml"))
+
+
+def scenario_path(name: str | Path) -> Path:
+    """A scenario file's path: the path itself, or for a bare name such as "paper" the packaged
+    world/scenarios/NAME.toml (when no file of that name is here)."""
+    path = Path(name)
+    if path.exists() or path.suffix or len(path.parts) > 1:
+        return path
+    packaged = PACKAGED / f"{path.name}.toml"
+    return packaged if packaged.is_file() else path
+
+
 def load(path: str | Path | None = None) -> Scenario:
-    """The scenario in a TOML file, or the paper's when path is None; fields not given keep the defaults."""
+    """The scenario in a TOML file (or a packaged one by name: see scenario_path), or the paper's when path is
+    None; fields not given keep the defaults."""
     if path is None:
         return Scenario()
-    path = Path(path)
+    path = scenario_path(path)
     try:
         table = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
+        raise ScenarioError(f"{path}: no such scenario file or packaged scenario (packaged: "
+                            f"{', '.join(packaged_names())})") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
