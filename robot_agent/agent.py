@@ -11,7 +11,7 @@ import numpy as np
 
 from robot_agent.behaviours import DriveLimits, Laser, MotorState, approach
 from robot_agent.policies import Action, QLearning, RandomChoice, Static
-from robot_agent.routes import Route, route_map
+from robot_agent.routes import Lane, Route, lane_radius, route_map
 from world import protocol as wire
 from world.protocol.scenario import SINK, SOURCE, Scenario
 
@@ -37,6 +37,17 @@ def make_policy(controller: str, scenario: Scenario, rng: np.random.Generator, c
     raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
 
 
+def _lanes(scenario: Scenario, routes) -> dict[int, Lane]:
+    """Beacon id -> the lane of its circuit, from the circuit's first source to its first sink."""
+    lanes = {}
+    for circuit in range(1, scenario.circuits + 1):
+        source, sink = scenario.targets(circuit, SOURCE)[0], scenario.targets(circuit, SINK)[0]
+        a, b = (source.x, source.y), (sink.x, sink.y)
+        lane = Lane(a, b, lane_radius(routes, a, b))
+        lanes.update({beacon.id: lane for beacon in scenario.beacons if beacon.circuit == circuit})
+    return lanes
+
+
 @dataclass
 class Tally:
     """What the robot has sensed and earned, for its status and for the reward since its last decision."""
@@ -59,7 +70,9 @@ class Agent:
         self.laser = Laser(scenario.laser.beams, scenario.laser.fov_deg, scenario.avoidance.front_half_angle_deg)
         self.limits = DriveLimits(scenario.robot.max_speed, scenario.robot.max_turn_rate,
                                   scenario.avoidance.avoid_distance)
-        self.route = Route(route_map(scenario.arena.walls, scenario.arena.width, scenario.arena.height))
+        routes = route_map(scenario.arena.walls, scenario.arena.width, scenario.arena.height)
+        self.route = Route(routes)
+        self._lanes = _lanes(scenario, routes) if scenario.navigation.route == "circuit" else {}
         self.motor = MotorState()
         self.tally = Tally()
         self.action: Action | None = None
@@ -78,7 +91,7 @@ class Agent:
         if self.due(obs):
             action, status = self._decide(obs)
         assert action is not None   # due() holds while no behaviour runs
-        goal = self.route.waypoint(obs.pose, self._positions[action.beacon_id])
+        goal = self.route.waypoint(obs.pose, self._positions[action.beacon_id], self._lanes.get(action.beacon_id))
         linear, angular, low_level = approach(obs, action.beacon_id, goal, self.laser, self.limits,
                                               self.motor, self.rng)
         self._count_avoidance(obs)

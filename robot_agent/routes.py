@@ -147,17 +147,63 @@ class RouteMap:
         return self._edges
 
 
+class Lane:
+    """A circuit's lane: the straight line from its source to its sink, and how near it a robot is on it."""
+
+    def __init__(self, a: Point, b: Point, radius: float):
+        self.ends, self.radius = (a, b), radius
+
+    def near(self, pose) -> bool:
+        (ax, ay), (bx, by) = self.ends
+        dx, dy = bx - ax, by - ay
+        t = ((pose[0] - ax) * dx + (pose[1] - ay) * dy) / ((dx * dx + dy * dy) or 1.0)
+        t = min(1.0, max(0.0, t))
+        return math.hypot(pose[0] - ax - t * dx, pose[1] - ay - t * dy) <= self.radius
+
+
+def lane_radius(routes: RouteMap, a: Point, b: Point) -> float:
+    """How far from its lane a robot still counts as on it: the clearance from the lane's middle to the nearest
+    inner wall (so anywhere in a corridor around the lane); without inner walls, everywhere."""
+    mx, my = (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
+    clearance = math.inf
+    for cx, cy, _, _, ex, ey in routes._walls:
+        t = min(1.0, max(0.0, ((mx - cx) * ex + (my - cy) * ey) / ((ex * ex + ey * ey) or 1.0)))
+        clearance = min(clearance, math.hypot(mx - cx - t * ex, my - cy - t * ey))
+    return clearance
+
+
 class Route:
-    """One robot's way to its current target: planned when the target changes, then followed."""
+    """One robot's way to its current target: planned when the target changes, then followed.
+
+    With the target's lane given (the "circuit" route), a robot that is not on that lane when the target is set
+    first heads for the lane's nearer end and from where it meets the lane goes along it: a change of circuit drives
+    the corridor of the circuit it goes to, so what a robot senses on the way (the avoidances it is punished for)
+    is that circuit's, as a robot serving it would. Without a lane it takes the shortest way round (the "shortest"
+    route)."""
 
     def __init__(self, routes: RouteMap):
         self.routes = routes
         self.target: Point | None = None
         self.corners: list[Point] = []   # the plan's corners still ahead, the target last
+        self._lane_target: Point | None = None
+        self._entry: Point | None = None     # the lane end headed for until the robot is on the lane
 
-    def waypoint(self, pose, target: Point) -> Point:
-        """Where target-location approach heads: the target when it is in sight, else the furthest corner of the
-        plan in sight (a new plan when the target changed or no corner is in sight)."""
+    def waypoint(self, pose, target: Point, lane: Lane | None = None) -> Point:
+        """Where target-location approach heads (see the class docstring)."""
+        if lane is not None:
+            if target != self._lane_target:
+                self._lane_target = target
+                self._entry = None if lane.near(pose) else \
+                    min(lane.ends, key=lambda end: (self.routes.distance(pose, end), lane.ends.index(end)))
+            elif self._entry is not None and lane.near(pose):
+                self._entry = None
+            if self._entry is not None:
+                return self._follow(pose, self._entry)
+        return self._follow(pose, target)
+
+    def _follow(self, pose, target: Point) -> Point:
+        """The target when it is in sight, else the furthest corner of the plan in sight (a new plan when the
+        target changed or no corner is in sight)."""
         routes = self.routes
         if target != self.target:
             self.target, self.corners = target, routes.path(pose, target)

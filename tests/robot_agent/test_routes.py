@@ -133,3 +133,42 @@ def test_a_plan_is_what_the_shortest_way_says():
             corners = routes.path(spot, target)
             length = sum(math.dist(a, b) for a, b in zip([spot] + corners, corners))
             assert length == pytest.approx(routes.distance(spot, target), abs=1e-9)
+
+
+# ---------------------------------------------------------------- the "circuit" route: by the target's lane
+def paper_lanes():
+    from robot_agent.routes import Lane, lane_radius
+
+    routes = paper_routes()
+    return {c: Lane(TARGETS[2 * c - 2], TARGETS[2 * c - 1], lane_radius(routes, TARGETS[2 * c - 2],
+                                                                          TARGETS[2 * c - 1])) for c in (1, 2)}
+
+
+def test_a_lane_reaches_from_its_line_to_the_nearest_inner_wall():
+    lanes = paper_lanes()
+    assert lanes[1].radius == pytest.approx(7.15 - 6.3) and lanes[2].radius == pytest.approx(1.7 - 0.85)
+    assert lanes[1].near((6.0, 6.5)) and not lanes[1].near((6.0, 0.85)) and not lanes[1].near((0.7, 4.0))
+
+
+def test_a_change_of_circuit_drives_the_corridor_of_the_circuit_it_goes_to():
+    routes, lanes = paper_routes(), paper_lanes()
+    route = Route(routes)
+    # at sink 1 (east, top), bound for source 2 (west, bottom): down the east end first, then west along the bottom
+    first = route.waypoint((11.3, 7.1), TARGETS[2], lanes[2])
+    assert first[0] > 10.0
+    assert route.waypoint((11.4, 1.5), TARGETS[2], lanes[2])[1] < 2.0   # on lane 2: straight for the source
+    # the shortest way would have gone west along the top corridor
+    assert Route(routes).waypoint((11.3, 7.1), TARGETS[2])[0] < 2.0
+    # own legs are as before: on the lane already
+    assert Route(routes).waypoint((1.0, 7.1), TARGETS[1], lanes[1]) == TARGETS[1]
+
+
+@settings(max_examples=200, deadline=None)
+@given(spot=spots, target=st.sampled_from(range(4)))
+def test_the_circuit_route_mirrored_is_the_mirrored_route(spot, target):
+    lanes = paper_lanes()
+    lane_of = {0: 1, 1: 1, 2: 2, 3: 2}
+    there = Route(paper_routes()).waypoint(spot, TARGETS[target], lanes[lane_of[target]])
+    mirror = {0: 2, 1: 3, 2: 0, 3: 1}[target]   # y -> 8 - y swaps the circuits
+    image = Route(paper_routes()).waypoint((spot[0], H - spot[1]), TARGETS[mirror], lanes[lane_of[mirror]])
+    assert image == pytest.approx((there[0], H - there[1]), abs=1e-9)

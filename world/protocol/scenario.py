@@ -118,6 +118,17 @@ class Avoidance:
 
 
 @dataclass(frozen=True)
+class Navigation:
+    """How target-location approach finds its way round the known map (robot_agent/routes.py). "shortest": the
+    shortest way round the inner walls; "circuit": to a target of another circuit by that circuit's lane (its
+    corridor), so that a change of circuit senses the avoidances of the circuit it goes to."""
+    route: str = "shortest"
+
+
+ROUTES = ("shortest", "circuit")
+
+
+@dataclass(frozen=True)
 class Clock:
     dt: float = 0.1                  # control period [s]
     physics_substeps: int = 2
@@ -153,6 +164,7 @@ class Scenario:
     referee: Referee = field(default_factory=Referee)
     learning: Learning = field(default_factory=Learning)
     avoidance: Avoidance = field(default_factory=Avoidance)
+    navigation: Navigation = field(default_factory=Navigation)
     clock: Clock = field(default_factory=Clock)
 
     @property
@@ -249,6 +261,8 @@ def validate(scenario: Scenario) -> Scenario:
     if ticks_per_scan < 1 or abs(ticks_per_scan - round(ticks_per_scan)) > 1e-6:
         raise ScenarioError(f"laser.rate_hz: must divide the control rate {1 / scenario.clock.dt:g} Hz, "
                             f"got {scenario.laser.rate_hz:g}")
+    if scenario.navigation.route not in ROUTES:
+        raise ScenarioError(f"navigation.route: must be one of {', '.join(ROUTES)}, got {scenario.navigation.route!r}")
     if not 0 <= scenario.learning.epsilon <= 1:
         raise ScenarioError("learning.epsilon: must be in [0, 1]")
     return scenario
