@@ -20,7 +20,7 @@ from tools.cli.args import EXIT_USAGE, Parser, one_line
 VERBS = {"run": "run", "world": "world", "agent": "agent", "agents": "agents", "record": "record", "view": "view",
          "analyze": "analyze", "info": "info", "recover": "recover", "play": "play", "render": "render",
          "export": "export", "set-values": "set_values", "bench": "bench", "experiment": "experiment",
-         "calibrate": "calibrate"}
+         "calibrate": "calibrate", "sweep": "sweep"}
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 

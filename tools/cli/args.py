@@ -216,6 +216,18 @@ def load_scenario(args):
         raise UsageError(str(exc)) from None
 
 
+def scenario_file(name: Path) -> Path:
+    """The file of a scenario named on the command line (a path, or a packaged scenario's name), checked to load;
+    a bad one is a usage error."""
+    from world.protocol.scenario import ScenarioError, load, scenario_path
+
+    try:
+        load(name)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    return scenario_path(name).resolve()
+
+
 def stop_on_signals() -> threading.Event:
     import signal
 

@@ -51,6 +51,7 @@ class CalibrationOptions:
     trials_dir: Path | None = None   # where the trials' files go; None: runs/calibrate-<date>-<time>
     scenario: Path | None = None     # scenario TOML; None: the paper's
     out: Path | None = None          # the calibration file to write, unless a trial failed
+    resume: bool = False             # keep the trials in trials_dir whose result.json exists
 
 
 # ---------------------------------------------------------------- the trials
@@ -292,7 +293,7 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
     code = code_fingerprint()   # before the trials: the sources they run
     started = time.monotonic()
     try:
-        results = engine.run(specs, desc="calibrate")
+        results = engine.run(specs, desc="calibrate", resume=options.resume)
     except KeyboardInterrupt:
         print(f"vchain calibrate: interrupted; finished trials are under {trials_dir}", file=sys.stderr)
         raise

@@ -44,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "r = 17, 14 and p = 3)")
     parser.add_argument("--trials-dir", type=Path, default=None, metavar="DIR",
                         help="where the trials' files go (default: runs/calibrate-<date>-<time>)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the trials under --trials-dir that finished (after Ctrl-C or a failure)")
 
 
 # ---------------------------------------------------------------- the trials
@@ -75,7 +77,8 @@ def _validate(args) -> tuple[float, float]:
 def main(args) -> int:
     sim_seconds, warmup_s = _validate(args)
     options = CalibrationOptions(sim_seconds=sim_seconds, warmup_s=warmup_s, repeats=args.repeats, seed=args.seed,
-                                 trials_dir=args.trials_dir, scenario=args.scenario, out=args.out)
+                                 trials_dir=args.trials_dir, scenario=args.scenario, out=args.out,
+                                 resume=args.resume)
     with Engine(**engine_settings(args)) as engine:
         record = run_calibration(options, engine)
     return print_calibration(record, as_json=args.json, out=args.out)

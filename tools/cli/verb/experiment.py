@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tools.cli.args import UsageError, add_engine_options, engine_settings, positive_int
+from tools.cli.args import UsageError, add_engine_options, engine_settings, positive_int, scenario_file
 from tools.experiments.allocation import load_calibration
 from tools.experiments.engine import Engine
 from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES, ExperimentOptions, run_experiment
@@ -74,6 +74,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="JSON of measured completion frequencies c(n, m) for the best static allocation "
                              "(copied to OUT/calibration.json); default: OUT/calibration.json if present, else "
                              "estimated from the static and random trials")
+    parser.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                        help="scenario TOML file of every trial, or a packaged scenario's name (default: the "
+                             "paper's world)")
     parser.add_argument("--alpha", type=float, default=0.10,
                         help="significance level of the t-tests (default: the paper's 90%% level, 0.10)")
 
@@ -90,6 +93,8 @@ def main(args) -> int:
             load_calibration(args.calibration)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    if args.scenario is not None:
+        args.scenario = scenario_file(args.scenario)
     with Engine(**engine_settings(args)) as engine:
         return run_experiment(options_from(args), engine)
 
@@ -97,4 +102,5 @@ def main(args) -> int:
 def options_from(args) -> ExperimentOptions:
     return ExperimentOptions(name=args.name, trials=args.trials, seed=args.seed, out=args.out,
                              time_scale=args.time_scale, transport=args.transport, resume=args.resume,
-                             source=args.source, calibration=args.calibration, alpha=args.alpha)
+                             source=args.source, calibration=args.calibration, alpha=args.alpha,
+                             scenario=args.scenario)
