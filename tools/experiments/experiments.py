@@ -191,7 +191,7 @@ def machine() -> dict:
 
 def command_line() -> str:
     argv = sys.argv[:]
-    if argv and (argv[0].endswith("vchain") or argv[0].endswith("__main__.py") or argv[0] == "-m"):
+    if argv and (argv[0].endswith("vchain") or argv[0].endswith("__main__.py") or argv[0] in ("-m", "-c")):
         argv = ["vchain", *argv[1:]]
     return " ".join(argv)
 

@@ -32,6 +32,7 @@ class SweepOptions:
     resume: bool = False
     transport: str = "inproc"
     alpha: float = 0.10
+    report_only: bool = False   # rebuild sweep.csv, the figures and sensitivity.md from the files; run nothing
 
 
 def point_dir(out: Path, point: Point) -> Path:
@@ -41,9 +42,10 @@ def point_dir(out: Path, point: Point) -> Path:
 def run_sweep(spec: SweepSpec, spec_text: str, options: SweepOptions, engine: Engine) -> int:
     """The whole sweep into options.out; 1 when a trial failed (that world's later phases are then skipped)."""
     _prepare(spec, spec_text, options)
-    command = command_line()
+    command = _command(options)
     failed: set[str] = set()
-    steps = [("calibrate", None), *((phase, phase) for phase in spec.experiments)]
+    steps = [("calibrate", None), *((phase, phase) for phase in spec.experiments)] if not options.report_only else []
+    report = write_report(options.out, spec, rows(spec, options.out), command)
     for step, (label, phase) in enumerate(steps, 1):
         for n, point in enumerate(spec.points, 1):
             if point.name in failed:
@@ -63,6 +65,14 @@ def run_sweep(spec: SweepSpec, spec_text: str, options: SweepOptions, engine: En
 
 def rows(spec: SweepSpec, out: Path) -> list[dict]:
     return [point_row(spec, point, point_dir(out, point)) for point in spec.points]
+
+
+def _command(options: SweepOptions) -> str:
+    """The command line that runs the sweep, as the report quotes it: the first one, kept in OUT/command.txt."""
+    path = options.out / "command.txt"
+    if not path.exists() and not options.report_only:
+        path.write_text(command_line() + "\n")
+    return path.read_text().strip() if path.exists() else command_line()
 
 
 def _prepare(spec: SweepSpec, spec_text: str, options: SweepOptions) -> None:

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_engine_options(parser)
     parser.add_argument("--resume", action="store_true",
                         help="keep every finished calibration and trial under --out (after Ctrl-C or a failure)")
+    parser.add_argument("--report", dest="report_only", action="store_true",
+                        help="run nothing: rebuild sweep.csv, the figures and sensitivity.md from the files under "
+                             "--out (of a finished or a stopped sweep)")
     parser.add_argument("--transport", choices=("inproc", "zenoh"), default="inproc",
                         help="how each trial runs, as for `vchain experiment` (default: %(default)s)")
     parser.add_argument("--alpha", type=float, default=0.10,
@@ -44,7 +47,10 @@ def main(args) -> int:
     out = args.out if args.out is not None else Path("sweeps") / spec.name
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} is a file, not a directory")
-    options = SweepOptions(out=out, resume=args.resume, transport=args.transport, alpha=args.alpha)
+    if args.report_only and not (out / "sweep.toml").is_file():
+        raise UsageError(f"--report: {out} holds no sweep (no sweep.toml)")
+    options = SweepOptions(out=out, resume=args.resume or args.report_only, transport=args.transport,
+                           alpha=args.alpha, report_only=args.report_only)
     try:
         with Engine(**engine_settings(args)) as engine:
             return run_sweep(spec, args.spec.read_text(), options, engine)
