@@ -195,7 +195,7 @@ def lasting_moves(segments: dict[str, list[tuple[float, float, int]]], window_s:
     """
     found = []
     for robot, segs in segments.items():
-        for (t0, t1, c_prev), (u0, u1, c_next) in zip(segs, segs[1:]):
+        for (_t0, _t1, c_prev), (u0, _u1, c_next) in zip(segs, segs[1:], strict=False):
             b = min(end_s, u0 + window_s)
             if b - u0 < window_s / 2:
                 continue

@@ -28,7 +28,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -308,7 +308,7 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
                      "allocations": [f"{h}:{l}" for h, l in allocations()],
                      "command": command_line(), "code": code,
                      "wall_seconds": round(time.monotonic() - started, 1),
-                     "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")},
+                     "finished": datetime.now(UTC).isoformat(timespec="seconds")},
         "verdicts": verdicts(measured),
         "trials_dir": str(trials_dir),
         "failures": [{"trial": f"{f['spec']['group']}/trial {f['spec']['trial']}",

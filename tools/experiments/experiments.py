@@ -19,7 +19,7 @@ import shutil
 import sys
 import time
 from dataclasses import dataclass, replace
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -204,7 +204,7 @@ def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[
             "transport": options.transport, "time_scale": options.time_scale,
             "durations": durations(phase, options.time_scale), "robots": phase.robots, "groups": list(phase.groups),
             "source": phase.source, "scenario": None if options.scenario is None else str(options.scenario),
-            "started": datetime.now(timezone.utc).isoformat(timespec="seconds"), "machine": machine(),
+            "started": datetime.now(UTC).isoformat(timespec="seconds"), "machine": machine(),
             "code": code_fingerprint(), "removals": notes["removals"], "alpha": options.alpha}
     (options.out / phase.name).mkdir(parents=True, exist_ok=True)
     try:

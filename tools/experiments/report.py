@@ -8,7 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import os
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 
 import numpy as np
@@ -429,7 +429,7 @@ def _state_table_md(exp: str, agg: dict) -> list[str]:
     lines = ["| state | paper A μ ± σ | ours A μ ± σ | paper R μ ± σ | ours R μ ± σ | T (Eq. 5) |",
              "|---|---|---|---|---|---|"]
     for h, s in enumerate(table["states"]):
-        def cell(src, label):
+        def cell(src, label, h=h):
             if label not in src:
                 return "–"
             return f"{_f(src[label]['mean'][h])} ± {_f(src[label]['sd'][h])}"
@@ -464,7 +464,7 @@ def build(out: Path, alpha: float = stats.ALPHA) -> Path:
         figure_performance(figures / f"{exp}-performance.png", exp, data, agg, m)
         if agg.get("timeline"):
             figure_timeline(figures / f"{exp}-timeline.png", exp, data[exp]["vc"][0], agg["timeline"][0], m)
-    record = {"generated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    record = {"generated": datetime.now(UTC).isoformat(timespec="seconds"),
               "completion_per_min": table_to_json(c), "completion_source": c_source, "completion_origin": c_origin,
               "experiments": aggregates, "paper_self_check": stats.paper_self_check(),
               "errors": errors, "meta": meta}
@@ -492,7 +492,7 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
          "Dahl, Matarić and Sukhatme. This project's numbers next to the paper's. **Values labelled \"paper\" are "
          "copied from the paper's Tables 1-4**; everything else was measured here.",
          "",
-         f"Generated {datetime.now(timezone.utc).isoformat(timespec='seconds')} on {mach.get('platform', '?')}, "
+         f"Generated {datetime.now(UTC).isoformat(timespec='seconds')} on {mach.get('platform', '?')}, "
          f"{mach.get('cpus', '?')} CPUs, Python {mach.get('python', '?')}.",
          ""]
     scales = {m.get("time_scale", 1.0) for m in meta.values()}
@@ -569,7 +569,8 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
                 L += [f"The static group's {agg['static_allocation']} is predicted at "
                       f"{_f(agg['static_predicted'], 2)} /min from c(n, m)."]
         L += ["", f"![performance](figures/{exp}-performance.png)", "", "### The paper's claims", "",
-              "| id | paper's statement | our numbers (mean ± sd, n) | test | t | p | verdict | on the paper's tables |",
+              "| id "
+              "| paper's statement | our numbers (mean ± sd, n) | test | t | p | verdict | on the paper's tables |",
               "|---|---|---|---|---|---|---|---|"]
         for cl in agg["claims"]:
             L += _claim_lines(cl)

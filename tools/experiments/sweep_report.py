@@ -266,14 +266,15 @@ def markdown(spec: SweepSpec, rows: list[dict], command: str, figures: dict[str,
         cells = [row["point"], *(_cell(row.get(a)) for a in axes), claims,
                  *(_cell(row.get(k)) for k in SUMMARY_COLUMNS)]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Columns: claims: of the 18 claims the paper's tables support, those reproduced and those the "
-              "experiments run could judge; c(n,m) deliveries per minute with m robots on circuit n (static, 6 robots); c3/c2 and "
-              "c4/c3 pool both circuits; i(n,m) avoidances per traversal; Eq. 3 margin min s(y,3) − max s(x,4) and "
-              "Eq. 4 margin s(h,3) − s(l,3) with s = r − p·i (Eq. 2); change / own: the random group's mean leg "
-              "that changes circuit over its mean own leg (what exploring costs); 3:2 − 2:3: what the third "
-              "high-value robot is worth against the static 2:3 group of 6.2, in weighted deliveries per minute "
-              "(10 high, 1 low); best static: the allocation of 6 and 5 robots with the most weighted deliveries "
-              "from c(n,m).", ""]
+    lines += ["",
+              "Columns: claims: of the 18 claims the paper's tables support, those reproduced and those the "
+              "experiments run could judge; c(n,m) deliveries per minute with m robots on circuit n (static, 6 "
+              "robots); c3/c2 and c4/c3 pool both circuits; i(n,m) avoidances per traversal; Eq. 3 margin min "
+              "s(y,3) − max s(x,4) and Eq. 4 margin s(h,3) − s(l,3) with s = r − p·i (Eq. 2); change / own: the "
+              "random group's mean leg that changes circuit over its mean own leg (what exploring costs); 3:2 − "
+              "2:3: what the third high-value robot is worth against the static 2:3 group of 6.2, in weighted "
+              "deliveries per minute (10 high, 1 low); best static: the allocation of 6 and 5 robots with the most "
+              "weighted deliveries from c(n,m).", ""]
     lines += _verdict_table(rows)
     return "\n".join(lines) + "\n"
 

@@ -169,7 +169,8 @@ def test_the_code_fingerprint_covers_what_runs_a_trial_not_the_reports(tmp_path)
     before = code_fingerprint(tmp_path)["sources_sha256"]
     (tmp_path / "tools/experiments/report.py").write_text("x = 2\n")
     assert code_fingerprint(tmp_path)["sources_sha256"] == before
-    for name in ("world/scenarios/paper.toml", "robot_agent/agent.py", "tools/run/inproc.py", "tools/analysis/states.py"):
+    for name in ("world/scenarios/paper.toml", "robot_agent/agent.py", "tools/run/inproc.py",
+                 "tools/analysis/states.py"):
         (tmp_path / name).write_text("changed = True\n")
         assert code_fingerprint(tmp_path)["sources_sha256"] != before, name
         before = code_fingerprint(tmp_path)["sources_sha256"]

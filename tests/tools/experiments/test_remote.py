@@ -25,7 +25,8 @@ def test_pack_carries_the_inputs_and_place_puts_them_under_the_scratch_root(tmp_
     for rid in ("r0", "r1"):
         (tmp_path / "q" / f"{rid}.json").write_text(f"table of {rid}")
     (tmp_path / "w.toml").write_text("name = 'w'\n")
-    spec = spec_in(tmp_path / "out", controller="vc", group="vc", qtables_in=tmp_path / "q", scenario=tmp_path / "w.toml")
+    spec = spec_in(tmp_path / "out", controller="vc", group="vc", qtables_in=tmp_path / "q",
+                   scenario=tmp_path / "w.toml")
     task = pack(spec, code="abc")
     assert task.spec == spec and task.code == "abc" and task.scenario == "name = 'w'\n"
     assert task.qtables == {"r0.json": b"table of r0", "r1.json": b"table of r1"}
