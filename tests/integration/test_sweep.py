@@ -59,6 +59,7 @@ def test_a_sweep_on_the_embedded_cluster_and_on_a_dask_cluster_gives_the_same_fi
         assert float(row["c(1,2)"]) > 0
         assert row["6.1-a verdict"] != ""   # one trial: inconclusive, but judged
         assert row["6.2-a verdict"] == ""
+        assert 0 <= float(row["3:3 % (initial)"]) + float(row["4:2 % (initial)"]) <= 100.0
     assert (local / "sensitivity.md").read_text().count("| p0") == 4   # a row per world in both tables
     assert (local / "figures" / "claims.png").stat().st_size > 0
 

@@ -31,6 +31,7 @@ def point_row(spec: SweepSpec, point: Point, point_dir: Path) -> dict:
     if calibration is not None:
         row.update(calibration_columns(calibration))
     row.update(leg_columns(point_dir / "experiments" / "initial" / "random", spec.scenario(point)))
+    row.update(experiment_columns(_json(point_dir / "experiments" / "aggregate.json")))
     claims = _claims(point_dir / "experiments" / "claims.csv")
     if claims:
         for claim in CLAIMS:
@@ -78,6 +79,24 @@ def calibration_columns(calibration: dict) -> dict:
     for robots in (6, 5):
         best = best_static(c, robots, high, low)
         out[f"best static {robots}"], out[f"best static {robots} /min"] = best["best"], best["performance"]
+    return out
+
+
+def experiment_columns(aggregate: dict | None) -> dict:
+    """What the learners did: 6.1's time in 3:3 and 4:2, 6.2's in 3:2 and 2:3 (stable period, % of time), and
+    6.2's stable performance of the learners against the static group (weighted deliveries / min)."""
+    experiments = (aggregate or {}).get("experiments", {})
+    out: dict = {}
+    for name, states in (("initial", ("3:3", "4:2")), ("vacancy", ("3:2", "2:3"))):
+        table = experiments.get(name, {}).get("states", {})
+        for state in states:
+            if state in table.get("states", []) and "A" in table:
+                out[f"{state} % ({name})"] = table["A"]["mean"][table["states"].index(state)]
+    performance = experiments.get("vacancy", {}).get("performance", {})
+    learners, static = (performance.get(g, {}).get("stable", {}).get("mean") for g in ("A", "S"))
+    if learners is not None and static is not None:
+        out["6.2 learners /min"], out["6.2 static /min"] = learners, static
+        out["6.2 learners - static /min"] = learners - static
     return out
 
 
@@ -139,7 +158,11 @@ QUANTITIES = (("supported claims reproduced", "supported claims reproduced (of 1
               ("eq3 margin", "Eq. 3 margin: min s(y,3) - max s(x,4)"),
               ("change / own", "a change of circuit's leg over an own leg (random group)"),
               ("i(1,3)", "i(1,3): avoidances per traversal, 3 robots"),
-              ("i(1,4)", "i(1,4): avoidances per traversal, 4 robots"))
+              ("i(1,4)", "i(1,4): avoidances per traversal, 4 robots"),
+              ("3:3 % (initial)", "6.1: learners' time in 3:3 (%)"),
+              ("4:2 % (initial)", "6.1: learners' time in 4:2 (%)"),
+              ("3:2 % (vacancy)", "6.2: learners' time in 3:2 (%)"),
+              ("6.2 learners - static /min", "6.2: learners minus static 2:3 (weighted deliveries / min)"))
 
 
 def _plt():
@@ -229,7 +252,8 @@ def _line(ax, rows: list[dict], x_axis: str, key: str) -> None:
 
 # ---------------------------------------------------------------- the report
 SUMMARY_COLUMNS = ("c(1,2)", "c(1,3)", "c(1,4)", "c3/c2", "c4/c3", "i(1,3)", "i(1,4)", "eq3 margin", "eq4 margin",
-                   "change / own", "3:2 - 2:3 /min", "best static 6", "best static 5")
+                   "change / own", "3:2 - 2:3 /min", "best static 6", "best static 5", "3:3 % (initial)",
+                   "4:2 % (initial)", "3:2 % (vacancy)", "2:3 % (vacancy)", "6.2 learners - static /min")
 
 
 def _cell(value) -> str:
@@ -274,7 +298,9 @@ def markdown(spec: SweepSpec, rows: list[dict], command: str, figures: dict[str,
               "random group's mean leg that changes circuit over its mean own leg (what exploring costs); 3:2 − "
               "2:3: what the third high-value robot is worth against the static 2:3 group of 6.2, in weighted "
               "deliveries per minute (10 high, 1 low); best static: the allocation of 6 and 5 robots with the most "
-              "weighted deliveries from c(n,m).", ""]
+              "weighted deliveries from c(n,m); 3:3 % ... 2:3 %: the learning group's time in that state in the stable "
+              "period of 6.1 or 6.2; learners − static: 6.2's stable performance of the learning group minus the "
+              "static group's.", ""]
     lines += _verdict_table(rows)
     return "\n".join(lines) + "\n"
 
