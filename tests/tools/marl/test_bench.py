@@ -18,3 +18,14 @@ def test_the_bench_times_both_runners_over_the_same_ticks(capsys):
 def test_the_bench_refuses_what_it_cannot_use(capsys):
     assert bench.main(["0"]) == 2 and bench.main(["5", "x"]) == 2 and bench.main(["1", "1", "1"]) == 2
     assert capsys.readouterr().err.count("usage: python -m tools.marl.bench") == 3
+
+
+def test_vchain_bench_marl_runs_it_and_refuses_other_benches_options(capsys):
+    from tools import cli
+
+    assert cli.main(["bench", "--marl", "--sim-seconds", "5", "--repeats", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["ticks"] == 50 and result["repeats"] == 1
+    assert cli.main(["bench", "--marl", "--engine"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--engine is not for --marl" in err[0]

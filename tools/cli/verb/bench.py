@@ -1,6 +1,6 @@
 """`vchain bench`: ticks per second and real-time factor on this machine, in-process, over Zenoh and on the bare
 Zenoh floor; recorder throughput; an agent's peak memory. `vchain bench --engine`: trials per hour through the
-trial engine against bare processes."""
+trial engine against bare processes. `vchain bench --marl`: the PettingZoo environment against the bare runner."""
 from __future__ import annotations
 
 import argparse
@@ -54,6 +54,10 @@ def add_arguments(parser) -> None:
                              f"the median (default: {DEFAULT_REPEATS}, with --quick 1)")
     parser.add_argument("--no-recorder", action="store_true", help="skip the recorder throughput run")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    parser.add_argument("--marl", action="store_true",
+                        help="measure the PettingZoo environment (tools/marl) against the bare in-process runner "
+                             "instead: six Q-learning robots over --sim-seconds (default 600), medians of --repeats "
+                             "(default 5) alternating runs, and the environment's cost in %%")
     engine = parser.add_argument_group("trials per hour (--engine)")
     engine.add_argument("--engine", action="store_true",
                         help="measure trials per hour through the trial engine against bare processes instead; "
@@ -99,7 +103,20 @@ def plan_from_args(args) -> BenchPlan:
     return BenchPlan(tuple(inproc), tuple(zenoh), seconds, not args.no_recorder, args.seed, repeats)
 
 
+def marl_main(args) -> int:
+    from tools.marl import bench as marl_bench   # imports PettingZoo: only for this bench
+
+    given = [name for name in (*TICKS_ONLY, "trials", "jobs", "engine") if getattr(args, name)]
+    if given:
+        raise UsageError(f"--{given[0].replace('_', '-')} is not for --marl")
+    result = marl_bench.bench(args.sim_seconds or 600.0, args.repeats or 5, args.seed)
+    print(json.dumps(result) if args.json else marl_bench.format_bench(result))
+    return 0
+
+
 def main(args) -> int:
+    if args.marl:
+        return marl_main(args)
     if args.engine:
         return engine_main(args)
     if args.trials is not None or args.jobs is not None:
