@@ -204,6 +204,8 @@ def figure_maps(path: Path, rows: list[dict], axes: list[str]) -> bool:
     if not numeric:
         return False
     shown = [(k, t) for k, t in QUANTITIES if any(isinstance(r.get(k), (int, float)) for r in rows)]
+    if not shown:   # nothing measured yet (a sweep's first report)
+        return False
     cols = 4
     fig, grid = plt.subplots((len(shown) + cols - 1) // cols, cols, figsize=(4.2 * cols, 3.4 * ((len(shown) + 3) // 4)),
                              squeeze=False)
