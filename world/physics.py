@@ -1,4 +1,4 @@
-"""pymunk physics of the arena: static walls and differential-drive robot bodies that collide.
+"""pymunk physics of the arena: static walls and differential-drive robot bodies, each of its kind, that collide.
 
 pymunk's Python attribute layer costs far more than its C core at this size (six bodies: a space step is well
 under a microsecond of C), so the tick calls the Chipmunk functions that pymunk's own properties call, on the same
@@ -41,6 +41,7 @@ class Physics:
         self.space = pymunk.Space()
         self.space.iterations = 10
         self.bodies: dict[str, pymunk.Body] = {}
+        self.limits: dict[str, tuple[float, float]] = {}   # each body's (max speed, max turn rate): its kind's
         for x1, y1, x2, y2 in wall_segments(scenario):
             wall = pymunk.Segment(self.space.static_body, (x1, y1), (x2, y2), 0.01)
             wall.friction = 0.0
@@ -52,7 +53,7 @@ class Physics:
         self._handles: list = []                      # their bodies' Chipmunk handles (fast path)
 
     def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
-        body_cfg = self.scenario.robot
+        body_cfg = self.scenario.body(robot_id)
         # Infinite moment: contacts never spin a robot; only its own wheels turn it.
         body = pymunk.Body(body_cfg.mass, math.inf)
         body.position = (x, y)
@@ -61,11 +62,13 @@ class Physics:
         shape.friction = 0.0
         self.space.add(body, shape)
         self.bodies[robot_id] = body
+        self.limits[robot_id] = (body_cfg.max_speed, body_cfg.max_turn_rate)
         self._cached_ids = None
         self._fast = self._fast and hasattr(body, "_body")
 
     def remove(self, robot_id: str) -> None:
         body = self.bodies.pop(robot_id)
+        del self.limits[robot_id]
         self.space.remove(body, *body.shapes)
         self._cached_ids = None
 
@@ -112,8 +115,7 @@ class Physics:
         Plain Python floats for the handful of robots (numpy's per-call cost is larger than the arithmetic);
         the same operations, in the same order, as numpy's clip, cos, sin and products.
         """
-        limits = self.scenario.robot
-        max_speed, max_turn = limits.max_speed, limits.max_turn_rate
+        limits = [self.limits[r] for r in robot_ids]   # whatever a robot commands, its body caps it
         rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
         before = self.pose_rows(robot_ids)   # also makes _handles the bodies' Chipmunk handles in robot_ids order
         cos, sin = math.cos, math.sin
@@ -124,7 +126,7 @@ class Physics:
             set_velocity, set_spin = _chipmunk.cpBodySetVelocity, _chipmunk.cpBodySetAngularVelocity
             # Wheel speeds are set once a tick; contacts act at every substep.
             handles = self._handles
-            for handle, (v, w), (_, _, heading) in zip(handles, rows, before):
+            for handle, (v, w), (_, _, heading), (max_speed, max_turn) in zip(handles, rows, before, limits):
                 v, w = float(v), float(w)
                 if not -max_speed <= v <= max_speed:
                     v = _clamp(v, max_speed)
@@ -152,7 +154,7 @@ class Physics:
                 poses += (p.x, p.y, angle)
         else:
             bodies = [self.bodies[r] for r in robot_ids]
-            for body, (v, w), (_, _, heading) in zip(bodies, rows, before):
+            for body, (v, w), (_, _, heading), (max_speed, max_turn) in zip(bodies, rows, before, limits):
                 v, w = _clamp(float(v), max_speed), _clamp(float(w), max_turn)
                 linear.append(v)
                 body.velocity = (v * cos(heading), v * sin(heading))

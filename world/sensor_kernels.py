@@ -141,8 +141,8 @@ def robot_hits(heading, offset, distance, bearing, overlap, window, shifts, beam
     heading: (N,) complex headings; offset, distance, bearing: (N, columns) from each robot to each other one
     (robots first); overlap: some centre lies inside another robot's circumcircle; window: (max_range + radius,
     radius, beams per radian, index of the first beam's angle); shifts: the angular shifts (radians) of the
-    field's window; beams: (beams, 2) unit directions. Only the beams in the angular window of a target's
-    circumcircle are tested against it.
+    field's window; beams: (beams, 2) unit directions; body_half: (N, 2) each robot's half extents. Only the
+    beams in the angular window of a target's circumcircle (the largest body's) are tested against it.
     """
     n, count = ranges.shape
     reach, radius, per_radian, first = window[0], window[1], window[2], window[3]
@@ -164,7 +164,7 @@ def robot_hits(heading, offset, distance, bearing, overlap, window, shifts, beam
                 if overlap and d <= radius:   # from inside, the unshifted window is every beam, the others none
                     lo, hi = 0.0, (count - 1.0 if shifts[k] == 0.0 else -1.0)
                 for b in range(int(lo), int(hi) + 1):
-                    _lower_by_hit(ranges, v, b, tr, ti, ox, oy, beams, body_half, overlap)
+                    _lower_by_hit(ranges, v, b, tr, ti, ox, oy, beams, body_half[target], overlap)
 
 
 @njit(**_KERNEL)
@@ -192,7 +192,7 @@ def _lower_by_hit(ranges, v, b, tr, ti, ox, oy, beams, body_half, overlap):
     """Beam b of robot v against a target rectangle, in the target's frame: turn (tr, ti) takes the beam into
     it and (ox, oy) is minus the viewer's centre there."""
     dx, dy = _times(tr, ti, beams[b, 0], beams[b, 1])
-    hx, hy = body_half[0], body_half[1]
+    hx, hy = body_half[0], body_half[1]   # the target's
     near, far = _entry((-hx + ox) / dx, (hx + ox) / dx, (-hy + oy) / dy, (hy + oy) / dy)
     if overlap and not near >= 0.0:   # a beam from inside a rectangle meets it where it leaves
         near = far
@@ -208,8 +208,8 @@ def _line_cut(viewer, other, static_reach, position, unheading, offset, occluder
 
     position, unheading: (N,) complex centres and conjugate headings; offset: (N, columns) complex, other minus
     viewer; occluders: (S, 6) centre x, y, the turn into the occluder's frame re, im, and half extents; boxes:
-    (S, 4) their axis-aligned boxes; cull: (margin, radius of a body) to test only occluders whose boxes meet
-    the line's, or None for all.
+    (S, 4) their axis-aligned boxes; body_half: (N, 2) each robot's half extents; cull: (margin, the largest
+    radius of a body) to test only occluders whose boxes meet the line's, or None for all.
     """
     px, py = position[viewer].real, position[viewer].imag
     sx, sy = offset[viewer, other].real, offset[viewer, other].imag
@@ -233,7 +233,7 @@ def _line_cut(viewer, other, static_reach, position, unheading, offset, occluder
             if not (x0 <= qx + r and x1 >= qx - r and y0 <= qy + r and y1 >= qy - r):
                 continue
         turn = unheading[j]
-        if _cuts(px - qx, py - qy, sx, sy, turn.real, turn.imag, body_half[0], body_half[1], 1.0):
+        if _cuts(px - qx, py - qy, sx, sy, turn.real, turn.imag, body_half[j, 0], body_half[j, 1], 1.0):
             return True
     return False
 

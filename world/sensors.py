@@ -160,7 +160,10 @@ class SensorModel:
         # counter-clockwise corners; edge k runs corner k -> k+1: left side, rear, right side, front
         self.body_corners = np.array([(half_l, half_w), (-half_l, half_w), (-half_l, -half_w), (half_l, -half_w)])
         self.body_half_extents = (half_l, half_w)
-        self.body_radius = math.hypot(half_l, half_w)
+        # the largest body's circumradius: what the robot hits' windows and the culling must allow for
+        self.body_radius = max([math.hypot(half_l, half_w)] + [math.hypot(k.length / 2.0, k.width / 2.0)
+                                                              for k in scenario.robot_kinds])
+        self._bodies: dict = {}   # robot count (one kind) or robot ids: half extents (N, 2), blob half widths
         self.cull_min_robots = CULL_MIN_ROBOTS   # tests set it to 0 or to a huge number to compare both ways
         self._precompute(scenario)
 
@@ -174,7 +177,6 @@ class SensorModel:
         # the robot hits' angular windows: (max_range + radius, radius, beams per radian, first beam's index)
         self._window = np.array([self._max_range + self.body_radius, self.body_radius, 1.0 / step,
                                  float(self.beam_angles[0]) / step])
-        self._body_half = np.array(self.body_half_extents)
         # inner walls: closed axis-aligned rectangles (blocks), and loose segments
         rectangles, loose_segments = axis_rectangles(self.inner_wall_segments)
         blocks = np.array(rectangles, dtype=np.float64).reshape(-1, 4)
@@ -192,7 +194,6 @@ class SensorModel:
         self._beacon_half_fov = math.radians(bf.fov_deg) / 2.0
         self._blob_fov = math.radians(cam.fov_deg)
         self._blob_max_range = float(cam.max_range)
-        self._blob_half_width = scenario.robot.width / 2.0
         self._image_width = cam.image_width
         self._layouts: dict[int, _Layout] = {}
 
@@ -232,8 +233,22 @@ class SensorModel:
         corners = np.stack([poses[:, :1] + c * lx - s * ly, poses[:, 1:2] + s * lx + c * ly], axis=-1)
         return np.concatenate([corners, np.roll(corners, -1, axis=1)], axis=-1)
 
-    def sense(self, poses: np.ndarray, rng: np.random.Generator, laser: bool = True) -> SensorFrame:
-        """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise.
+    def body_halves(self, n: int, robot_ids: list[str] | None = None) -> tuple[np.ndarray, list[float]]:
+        """Each robot's body half extents (N, 2) and half width (its blob's), by its kind; robot_ids None: the
+        default body for all."""
+        ids = tuple(robot_ids) if robot_ids is not None and self.scenario.robot_kinds else None
+        key: int | tuple[str, ...] = n if ids is None else ids
+        bodies = self._bodies.get(key)
+        if bodies is None:
+            of = [self.scenario.robot] * n if ids is None else [self.scenario.body(r) for r in ids]
+            halves = np.array([(b.length / 2.0, b.width / 2.0) for b in of], dtype=np.float64).reshape(n, 2)
+            bodies = self._bodies[key] = (halves, [b.width / 2.0 for b in of])
+        return bodies
+
+    def sense(self, poses: np.ndarray, rng: np.random.Generator, laser: bool = True,
+              robot_ids: list[str] | None = None) -> SensorFrame:
+        """Readings of every robot from the (N, 3) true poses x, y, theta; rng draws the laser noise; robot_ids
+        (in the poses' order) give each body its kind's size.
 
         With laser=False only the colour blobs are computed (laser and beacons are None): the laser and the
         beacon finder it drives run slower than the camera.
@@ -242,13 +257,14 @@ class SensorModel:
                 and poses.strides == (24, 8)):
             poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)   # (the world's always are)
         geometry = _Geometry(self, poses)
-        ranges = self._laser(geometry, rng) if laser else None
-        beacons, blobs = self._sightings(geometry, laser)
+        halves, half_widths = self.body_halves(geometry.n, robot_ids)
+        ranges = self._laser(geometry, rng, halves) if laser else None
+        beacons, blobs = self._sightings(geometry, laser, halves, half_widths)
         return SensorFrame(laser_ranges=ranges, beacons=beacons, blobs=blobs)   # type: ignore[arg-type]  # None: no laser
 
     # -- laser ------------------------------------------------------------------------------------
 
-    def _laser(self, g: _Geometry, rng: np.random.Generator) -> np.ndarray:
+    def _laser(self, g: _Geometry, rng: np.random.Generator, halves: np.ndarray) -> np.ndarray:
         n = g.n
         layout = self._layout(n)
         ranges = layout.ranges
@@ -257,7 +273,7 @@ class SensorModel:
                                   self._loose, cull_reach, self._max_range, ranges)
         if n > 1:
             self._kernels.robot_hits(g.heading, g.offset, g.distance, g.bearing, g.overlap, self._window,
-                                     self.window_shifts, self.beam_directions, self._body_half, ranges)
+                                     self.window_shifts, self.beam_directions, halves, ranges)
         scan = np.empty(ranges.shape, dtype=np.float32)
         if self._noise_std > 0.0:   # what rng.normal(0.0, std, shape) draws, bit for bit, without allocating
             noise = rng.standard_normal(out=layout.noise)
@@ -268,7 +284,7 @@ class SensorModel:
 
     # -- beacon finder and colour blobs -------------------------------------------------------------
 
-    def _sightings(self, g: _Geometry, with_beacons: bool):
+    def _sightings(self, g: _Geometry, with_beacons: bool, halves: np.ndarray, half_widths: list[float]):
         """(beacons or None, blobs) per robot. Every sight line of both finders is checked in one pass."""
         n = g.n
         beacons: list[list] | None = [[] for _ in range(n)] if with_beacons else None
@@ -283,11 +299,11 @@ class SensorModel:
         count = self._kernels.visible_lines(
             g.distance, g.bearing, layout.both_range if with_beacons else layout.blob_range, layout.half_fov,
             layout.tolerance, with_beacons, g.position, g.unheading, g.offset, occluders.frames, occluders.boxes,
-            self._body_half, cull, layout.seen_index, layout.seen_range, layout.seen_bearing)
+            halves, cull, layout.seen_index, layout.seen_range, layout.seen_bearing)
         if not count:
             return beacons, blobs
         columns, ids, id_range = layout.columns, self.beacon_ids, self._beacon_id_range
-        atan2, half_width, scale, pi = math.atan2, self._blob_half_width, self._image_width / self._blob_fov, math.pi
+        atan2, scale, pi = math.atan2, self._image_width / self._blob_fov, math.pi
         for index, r, b in zip(layout.seen_index[:count].tolist(), layout.seen_range[:count].tolist(),
                                layout.seen_bearing[:count].tolist()):
             if b == -pi:
@@ -295,7 +311,7 @@ class SensorModel:
             i, other = divmod(index, columns)
             other -= n
             if other < 0:     # another robot: (bearing, range, size in pixels)
-                blobs[i].append((b, r, max(2.0 * atan2(half_width, r) * scale, 1.0)))
+                blobs[i].append((b, r, max(2.0 * atan2(half_widths[other + n], r) * scale, 1.0)))
             else:             # a beacon: (id or -1, range, bearing)
                 beacons[i].append((float(ids[other]) if r <= id_range else -1.0, r, b))   # type: ignore[index]
         return beacons, blobs

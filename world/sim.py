@@ -154,7 +154,7 @@ class World:
         Between laser updates a robot gets its last scan again, as from the real 5 Hz SICK: the same row object.
         """
         laser_due = self._last_scan is None or self._last_scan[0] != ids or self.tick % self._laser_every == 0
-        frame = self.sensors.sense(poses, self.rng, laser=laser_due)
+        frame = self.sensors.sense(poses, self.rng, laser=laser_due, robot_ids=ids)
         if laser_due:
             frame.laser_ranges.flags.writeable = False   # as a decoded observation's: agents share these rows
             rows = list(frame.laser_ranges)   # one view per robot, made once per scan

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -274,3 +275,63 @@ def test_a_packaged_scenario_loads_by_its_name_and_a_missing_one_lists_them(tmp_
     assert scenario_path("paper") == tmp_path.joinpath("paper").relative_to(tmp_path)
     with pytest.raises(ScenarioError, match="packaged: .*paper"):
         load("no-such-world")
+
+
+# ---------------------------------------------------------------- robot kinds
+def kinds(*tables: dict, robot: dict | None = None) -> dict:
+    return {"robot_kinds": list(tables), **({"robot": robot} if robot else {})}
+
+
+def test_a_kind_gives_its_robots_its_body_and_the_others_keep_the_default():
+    scenario = from_dict(kinds({"name": "slow", "ids": ["r3", "r4"], "max_speed": 0.2, "length": 0.6}))
+    assert scenario.body("r3").max_speed == 0.2 and scenario.body("r4").length == 0.6
+    assert scenario.body("r0") == PAPER.robot and scenario.kind_of("r0") is None
+    assert scenario.kind_of("r4").name == "slow"
+
+
+def test_a_kinds_missing_fields_come_from_the_robot_table_not_the_papers():
+    scenario = from_dict(kinds({"name": "slow", "ids": ["r1"], "max_speed": 0.2}, robot={"width": 0.5}))
+    assert (scenario.body("r1").width, scenario.body("r1").max_speed) == (0.5, 0.2)
+
+
+def test_the_packaged_heterogeneous_scenario_is_the_paper_with_three_fast_and_three_slow_robots():
+    scenario = load("heterogeneous")
+    assert [(k.name, k.ids) for k in scenario.robot_kinds] == [("fast", ("r0", "r1", "r2")),
+                                                                ("slow", ("r3", "r4", "r5"))]
+    assert scenario.body("r0").max_speed == 2 * scenario.body("r3").max_speed
+    assert replace(scenario, robot_kinds=(), name="paper") == PAPER
+
+
+def test_robots_are_not_told_the_kinds():
+    scenario = load("heterogeneous")
+    assert "robot_kinds" not in scenario.to_dict()
+    assert from_dict(scenario.to_dict()).robot_kinds == () and from_dict(scenario.to_dict()).body("r3") == PAPER.robot
+
+
+@pytest.mark.parametrize("table, message", [
+    (kinds({"ids": ["r0"]}), "robot_kinds[0]: RobotKind.__init__() missing 1 required positional argument: 'name'"),
+    (kinds({"name": "x", "ids": ["r0"], "speed": 1.0}), "robot_kinds[0]: unknown field 'speed'"),
+    (kinds({"name": "x", "ids": ["r0"], "max_speed": "fast"}), "robot_kinds[0].max_speed: expected a number"),
+    (kinds({"name": "x", "ids": ["r0"], "max_speed": 0.0}), "robot_kinds[0].max_speed: must be positive"),
+    (kinds({"name": "x", "ids": ["r0"], "width": -0.1}), "robot_kinds[0].width: must be positive"),
+    (kinds({"name": "x", "ids": ["robot7"]}), "robot_kinds[0].ids: 'robot7' is not a robot id"),
+    (kinds({"name": "x", "ids": []}), "robot_kinds[0].ids: name at least one robot"),
+    (kinds({"name": "x", "ids": ["r0"]}, {"name": "x", "ids": ["r1"]}), "robot_kinds[1].name: must be a unique"),
+    (kinds({"name": "a", "ids": ["r0", "r1"]}, {"name": "b", "ids": ["r1"]}),
+     "robot_kinds[1].ids: r1 is already of kind 'a'"),
+    ({"robot_kinds": {"name": "x"}}, "robot_kinds: expected a list"),
+])
+def test_a_bad_kind_is_named(table, message):
+    assert message in error_of(table)
+
+
+def test_a_kind_naming_a_robot_the_run_does_not_have_is_an_error():
+    scenario = load("heterogeneous")
+    scenario.check_robots(6)
+    with pytest.raises(ScenarioError, match=r"robot_kinds\[1\].ids: r5 is not one of the 5 robots \(r0 to r4\)"):
+        scenario.check_robots(5)
+
+
+def test_a_bad_kind_in_a_file_names_the_file_and_the_field(tmp_path):
+    message = load_error(tmp_path, '[[robot_kinds]]\nname = "slow"\nids = ["r1"]\nmax_turn_rate = -1\n')
+    assert "scenario.toml: robot_kinds[0].max_turn_rate: must be positive" in message

@@ -10,6 +10,8 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
+from world.protocol.keys import robot_index, valid_robot_id
+
 SOURCE, SINK = "source", "sink"
 
 
@@ -59,6 +61,24 @@ class RobotBody:
     max_speed: float = 0.5                      # m/s
     max_turn_rate: float = math.radians(90.0)   # rad/s
     mass: float = 20.0
+
+
+@dataclass(frozen=True)
+class RobotKind:
+    """A kind of robot body and the robot ids of that kind. The body fields a scenario leaves out are those of its
+    [robot] table (from_dict fills them in). The world alone knows a robot's kind: Scenario.to_dict, what every
+    robot is told of the world, leaves the kinds out."""
+    name: str
+    ids: tuple[str, ...]
+    length: float = RobotBody.length
+    width: float = RobotBody.width
+    max_speed: float = RobotBody.max_speed
+    max_turn_rate: float = RobotBody.max_turn_rate
+    mass: float = RobotBody.mass
+
+    @property
+    def body(self) -> RobotBody:
+        return RobotBody(self.length, self.width, self.max_speed, self.max_turn_rate, self.mass)
 
 
 @dataclass(frozen=True)
@@ -157,6 +177,7 @@ class Scenario:
     )
     layout: Layout = field(default_factory=Layout)
     robot: RobotBody = field(default_factory=RobotBody)
+    robot_kinds: tuple[RobotKind, ...] = ()   # robots not named in one have the body of `robot`
     laser: Laser = field(default_factory=Laser)
     beacon_finder: BeaconFinder = field(default_factory=BeaconFinder)
     blob_finder: BlobFinder = field(default_factory=BlobFinder)
@@ -180,8 +201,29 @@ class Scenario:
     def targets(self, circuit: int, role: str) -> list[Beacon]:
         return [b for b in self.beacons if b.circuit == circuit and b.role == role]
 
+    def kind_of(self, robot_id: str) -> RobotKind | None:
+        """The kind that names robot_id, or None for a robot of the default body."""
+        return next((k for k in self.robot_kinds if robot_id in k.ids), None)
+
+    def body(self, robot_id: str) -> RobotBody:
+        """The body the world simulates for robot_id: its kind's, or the default `robot`."""
+        kind = self.kind_of(robot_id)
+        return self.robot if kind is None else kind.body
+
+    def check_robots(self, robots: int) -> None:
+        """Raise ScenarioError if a kind names a robot that a run of `robots` robots (r0 ...) does not have."""
+        for i, kind in enumerate(self.robot_kinds):
+            for robot_id in kind.ids:
+                if robot_index(robot_id) >= robots:
+                    raise ScenarioError(f"robot_kinds[{i}].ids: {robot_id} is not one of the {robots} robots "
+                                        f"(r0 to r{robots - 1})")
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The scenario as the world tells it to every robot and recorder: without the robot kinds, so that a
+        robot learns its own body only through its own motion."""
+        table = asdict(self)
+        del table["robot_kinds"]
+        return table
 
     def with_values(self, values: tuple[float, ...]) -> "Scenario":
         return replace(self, referee=replace(self.referee, circuit_values=tuple(values)))
@@ -265,7 +307,41 @@ def validate(scenario: Scenario) -> Scenario:
         raise ScenarioError(f"navigation.route: must be one of {', '.join(ROUTES)}, got {scenario.navigation.route!r}")
     if not 0 <= scenario.learning.epsilon <= 1:
         raise ScenarioError("learning.epsilon: must be in [0, 1]")
+    _validate_kinds(scenario.robot_kinds)
     return scenario
+
+
+_KIND_POSITIVE = ("length", "width", "max_speed", "max_turn_rate", "mass")
+
+
+def _validate_kinds(kinds: tuple[RobotKind, ...]) -> None:
+    names: set[str] = set()
+    owner: dict[str, str] = {}
+    for i, kind in enumerate(kinds):
+        where = f"robot_kinds[{i}]"
+        if not kind.name or kind.name in names:
+            raise ScenarioError(f"{where}.name: must be a unique, non-empty name, got {kind.name!r}")
+        names.add(kind.name)
+        if not kind.ids:
+            raise ScenarioError(f"{where}.ids: name at least one robot")
+        for robot_id in kind.ids:
+            if not valid_robot_id(robot_id):
+                raise ScenarioError(f"{where}.ids: {robot_id!r} is not a robot id (r0, r1, ...)")
+            if robot_id in owner:
+                raise ScenarioError(f"{where}.ids: {robot_id} is already of kind {owner[robot_id]!r}")
+            owner[robot_id] = kind.name
+        for name in _KIND_POSITIVE:
+            if getattr(kind, name) <= 0:
+                raise ScenarioError(f"{where}.{name}: must be positive, got {getattr(kind, name)}")
+
+
+def _kinds_with_defaults(table: dict) -> dict:
+    """The table with every robot kind's missing body fields taken from its [robot] table."""
+    kinds, robot = table.get("robot_kinds"), table.get("robot", {})
+    if not isinstance(kinds, list) or not isinstance(robot, dict):
+        return table   # _build names the wrong type
+    body = {k: v for k, v in robot.items() if k in _KIND_POSITIVE}
+    return {**table, "robot_kinds": [{**body, **k} if isinstance(k, dict) else k for k in kinds]}
 
 
 LAYOUTS = ("none", "block")
@@ -308,7 +384,7 @@ def _apply_layout(scenario: Scenario, table: dict) -> Scenario:
 
 
 def from_dict(table: dict) -> Scenario:
-    return validate(_apply_layout(_build(Scenario, table, ""), table))
+    return validate(_apply_layout(_build(Scenario, _kinds_with_defaults(table), ""), table))
 
 
 PACKAGED = Path(__file__).resolve().parent.parent / "scenarios"   # world/scenarios/NAME.toml
