@@ -327,9 +327,10 @@ def test_a_bad_kind_is_named(table, message):
 
 def test_a_kind_naming_a_robot_the_run_does_not_have_is_an_error():
     scenario = load("heterogeneous")
-    scenario.check_robots(6)
-    with pytest.raises(ScenarioError, match=r"robot_kinds\[1\].ids: r5 is not one of the 5 robots \(r0 to r4\)"):
-        scenario.check_robots(5)
+    scenario.check_robots(["r0", "r1", "r2", "r3", "r4", "r5", "r6"])
+    message = r"robot_kinds\[1\].ids: r5 is not one of the run.s 5 robots \(r0, r1, r2, ...\)"
+    with pytest.raises(ScenarioError, match=message):
+        scenario.check_robots(["r0", "r1", "r2", "r3", "r4"])
 
 
 def test_a_bad_kind_in_a_file_names_the_file_and_the_field(tmp_path):

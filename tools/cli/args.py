@@ -216,6 +216,16 @@ def load_scenario(args):
         raise UsageError(str(exc)) from None
 
 
+def check_kinds(scenario, robot_ids: list[str]) -> None:
+    """A usage error if the scenario's robot kinds name a robot that the run does not have."""
+    from world.protocol.scenario import ScenarioError
+
+    try:
+        scenario.check_robots(robot_ids)
+    except ScenarioError as exc:
+        raise UsageError(f"--scenario: {exc}") from None
+
+
 def scenario_file(name: Path) -> Path:
     """The file of a scenario named on the command line (a path, or a packaged scenario's name), checked to load;
     a bad one is a usage error."""

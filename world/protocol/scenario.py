@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
-from world.protocol.keys import robot_index, valid_robot_id
+from world.protocol.keys import valid_robot_id
 
 SOURCE, SINK = "source", "sink"
 
@@ -210,13 +210,13 @@ class Scenario:
         kind = self.kind_of(robot_id)
         return self.robot if kind is None else kind.body
 
-    def check_robots(self, robots: int) -> None:
-        """Raise ScenarioError if a kind names a robot that a run of `robots` robots (r0 ...) does not have."""
+    def check_robots(self, robot_ids: list[str]) -> None:
+        """Raise ScenarioError if a kind names a robot that is not one of a run's robot_ids."""
         for i, kind in enumerate(self.robot_kinds):
             for robot_id in kind.ids:
-                if robot_index(robot_id) >= robots:
-                    raise ScenarioError(f"robot_kinds[{i}].ids: {robot_id} is not one of the {robots} robots "
-                                        f"(r0 to r{robots - 1})")
+                if robot_id not in robot_ids:
+                    raise ScenarioError(f"robot_kinds[{i}].ids: {robot_id} is not one of the run's {len(robot_ids)} "
+                                        f"robots ({', '.join(robot_ids[:3])}{', ...' if len(robot_ids) > 3 else ''})")
 
     def to_dict(self) -> dict:
         """The scenario as the world tells it to every robot and recorder: without the robot kinds, so that a

@@ -6,7 +6,8 @@ from datetime import datetime
 from pathlib import Path
 
 from tools.cli.args import (UsageError, add_agent_group_arguments, add_duration, add_network, add_world_options,
-                            load_scenario, positive_int, sim_seconds, stop_on_signals)
+                            check_kinds, load_scenario, positive_int, scenario_file, sim_seconds,
+                            stop_on_signals)
 from tools.run import spawn
 from world.protocol.session import free_port, tcp_port_in_use
 
@@ -39,14 +40,15 @@ def add_arguments(parser) -> None:
 
 def main(args) -> int:
     seconds = sim_seconds(args, 3600.0)
-    if args.scenario is not None and not args.scenario.is_file():
-        raise UsageError(f"{args.scenario}: no such scenario file")
+    if args.scenario is not None:   # a file, or a packaged scenario's name: the world process gets its path
+        args.scenario = scenario_file(args.scenario)
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} is a file, not a directory")
     if args.secure and args.transport == "inproc":
         raise UsageError("--secure secures Zenoh sessions: it needs --transport zenoh")
     robot_ids = spawn.group_ids(args, args.robots)
     args.robots = len(robot_ids)
+    check_kinds(load_scenario(args), robot_ids)
     circuits = spawn.allocation_circuits(args.allocation, args.robots)
     spawn.check_qtable_dirs(args, robot_ids)
     listen = args.listen or [f"tcp/127.0.0.1:{free_port()}"]
