@@ -20,6 +20,7 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from datetime import datetime, UTC
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -49,6 +50,7 @@ class Phase:
     swap_values: bool = False
     static_high: int | None = None   # static baseline: robots on the high-value circuit
     title: str = ""
+    build: Callable | None = None    # (phase, options) -> (specs, notes) for a phase beyond the paper's
 
 
 PHASES = {
@@ -197,7 +199,7 @@ def command_line() -> str:
 
 
 def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[dict]:
-    specs, notes = build_specs(phase, options)
+    specs, notes = (phase.build or build_specs)(phase, options)
     started = time.monotonic()
     meta = {"name": phase.name, "section": phase.section, "title": phase.title, "command": command_line(),
             "seed": options.seed, "trials": options.trials, "jobs": engine.jobs, "scheduler": engine.scheduler,

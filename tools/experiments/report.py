@@ -472,8 +472,13 @@ def build(out: Path, alpha: float = stats.ALPHA) -> Path:
     _write_csv(out / "aggregate.csv", aggregate_rows(aggregates))
     _write_csv(out / "claims.csv", claim_rows(aggregates))
     path = out / "report.md"
-    path.write_text(render(out, aggregates, meta, errors, c, c_source, c_origin))
+    path.write_text(render(out, aggregates, meta, errors, c, c_source, c_origin) + extra_sections(out))
     return path
+
+
+def extra_sections(out: Path) -> str:
+    """The sections that experiments beyond the paper wrote as OUT/<experiment>/section.md, in name order."""
+    return "".join("\n" + p.read_text() for p in sorted(out.glob("*/section.md")))
 
 
 def _json_default(o):

@@ -10,6 +10,8 @@ from tools.experiments.allocation import load_calibration
 from tools.experiments.engine import Engine
 from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES, ExperimentOptions, run_experiment
 
+HETEROGENEOUS = "heterogeneous"   # beyond the paper: tools/experiments/heterogeneous.py
+
 HELP = "the paper's experiments (6.1-6.4) in parallel, with report"
 DESCRIPTION = ("Run the paper's experiments as batches of trials in parallel (on local Dask worker processes, or on "
                "a Dask cluster's with --scheduler), then write per-trial JSON, CSVs, "
@@ -41,10 +43,13 @@ def hours_to_scale(text: str) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("name", choices=NAMES, metavar="NAME",
+    parser.add_argument("name", choices=(*NAMES, HETEROGENEOUS), metavar="NAME",
                         help="initial (6.1), vacancy (6.2), no-vacancy (6.3), swap (6.4), all (the four in "
-                             "order, each from the Q-tables of the one before), or calibrate (every static "
-                             "allocation of 6 and 5 robots, for c(n, m) and the best static line)")
+                             "order, each from the Q-tables of the one before), calibrate (every static "
+                             "allocation of 6 and 5 robots, for c(n, m) and the best static line), or "
+                             "heterogeneous (fast and slow robots, the scenario 'heterogeneous' unless --scenario: "
+                             "calibration by mix of kinds, learning against random and the best static, a "
+                             "breakdown of each kind)")
     parser.add_argument("--trials", type=positive_int, default=20, help="trials per group (default: %(default)s)")
     add_engine_options(parser)
     parser.add_argument("--seed", type=int, default=0,
@@ -96,7 +101,15 @@ def main(args) -> int:
     if args.scenario is not None:
         args.scenario = scenario_file(args.scenario)
     with Engine(**engine_settings(args)) as engine:
-        return run_experiment(options_from(args), engine)
+        return runner(args.name)(options_from(args), engine)
+
+
+def runner(name: str):
+    """The experiment's entry point; the heterogeneous one (scipy, matplotlib) is imported only when it runs."""
+    if name == HETEROGENEOUS:
+        from tools.experiments.heterogeneous import run_heterogeneous
+        return run_heterogeneous
+    return run_experiment
 
 
 def options_from(args) -> ExperimentOptions:
