@@ -13,6 +13,7 @@ from pathlib import Path
 
 from robot_agent.agent import Agent
 from robot_agent.node import AgentOptions, agent_for, save
+from tools.run.distraction import BACK, Distraction, Timetable
 from world import protocol as wire
 from world.loop import FINISHED, LockstepLoop
 from world.protocol.scenario import Scenario, from_dict
@@ -29,15 +30,18 @@ class InprocResult:
 def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int, sim_seconds: float,
                namespace: str = wire.DEFAULT_NAMESPACE, sink: Callable[[str, bytes], None] | None = None,
                on_tick: Callable[[LockstepLoop], None] | None = None,
-               on_message: Callable[[str, object], None] | None = None) -> InprocResult:
+               on_message: Callable[[str, object], None] | None = None,
+               distractions: tuple[Distraction, ...] = ()) -> InprocResult:
     """Run one lockstep trial. `sink` sees every (key, payload) in publish order, as a recorder would;
-    `on_message` sees the same as (key, message), for a caller that would only decode the payload again."""
+    `on_message` sees the same as (key, message), for a caller that would only decode the payload again;
+    `distractions` take robots out and put the same agents back (tools/run/distraction.py)."""
     loop, parsed = lockstep_world(scenario, seed, sim_seconds, len(agent_options), namespace)
     keys = loop.keys
     agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
     obs_keys = {keys.obs(rid): rid for rid in agents}
     result = InprocResult(loop, agents)
     tap = _tap(sink, on_message)
+    timetable = Timetable(distractions) if distractions else None
     for robot_id in agents:
         loop.on_join(robot_id)
     pending = loop.start()
@@ -53,10 +57,22 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
             break
         if on_tick is not None:
             on_tick(loop)
-        pending = loop.advance()
+        pending = (_distract(loop, timetable) if timetable is not None else []) + loop.advance()
     for options in agent_options:
         save(agents[options.robot_id], options.save_qtable)
     return result
+
+
+def _distract(loop: LockstepLoop, timetable: Timetable) -> list:
+    """The removals due at this tick boundary, as the world's lease would remove a stopped agent over Zenoh
+    (before the tick is stepped); the returns join at the boundary, as a continued agent's token does."""
+    out = []
+    for _, step, robot_id in timetable.due(loop.world.stamp_ns):
+        if step == BACK:
+            loop.on_join(robot_id)
+        else:
+            out += loop.on_leave(robot_id)
+    return out
 
 
 def lockstep_world(scenario: Scenario, seed: int, sim_seconds: float, robots: int,

@@ -237,6 +237,7 @@ def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: floa
     group = ProcessGroup(run_dir / "logs")
     keys = wire.Keys(args.namespace)
     monitor = Monitor(keys)
+    distractor = None
     try:
         world = group.start("world", _world_argv(args, listen, seconds, configs.world))
         wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
@@ -259,13 +260,18 @@ def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: floa
                 child = group.start(robot_id, agent_argv(robot_id, circuit, args, connect, configs.agents[robot_id]))
                 print(f"robot {robot_id} pid {child.pid}", file=sys.stderr)
             print("kill -9 a robot's pid to make it break down; Ctrl-C stops the run", file=sys.stderr)
+            distractor = _distractor(args, robot_ids, seconds, group, session, keys)
             watcher = threading.Thread(target=_forward_stop, args=(stop, group), daemon=True)
             watcher.start()
             _progress_bar(monitor, world, seconds, stop)
+            if distractor is not None:
+                distractor.release(then=signal.SIGTERM)
             group.wait(robot_ids, _AGENT_GRACE_SECONDS)
             group.signal("recorder", signal.SIGINT)
             group.wait(["recorder"], 30.0)
     finally:
+        if distractor is not None:
+            distractor.release()   # a stopped process would not hear SIGTERM
         group.stop_all()
     return _report(monitor, run_dir, recording if args.record else None, world.returncode)
 
@@ -300,12 +306,38 @@ def run_in_process(args, robot_ids: list[str], circuits: list[int], seconds: flo
                 move_to(bar, round(loop.world.stamp_ns / 1e9))
         try:
             run_inproc(scenario, options, args.seed, seconds, args.namespace,
-                       writer.write if writer is not None else None, on_tick, on_message)
+                       writer.write if writer is not None else None, on_tick, on_message,
+                       distraction_plan(args, robot_ids, seconds))
         finally:
             if writer is not None:
                 writer.finish()
         move_to(bar, bar.total)
     return _report(monitor, run_dir, recording, 0)
+
+
+def distraction_plan(args, robot_ids: list[str], seconds: float) -> tuple:
+    """The run's distractions (none without --distraction-rate), from its seed: the same on both transports."""
+    from tools.run.distraction import schedule
+
+    rate = getattr(args, "distraction_rate", None)
+    if rate is None:
+        return ()
+    return schedule(robot_ids, rate, args.distraction_seconds, seconds, args.seed)
+
+
+def _distractor(args, robot_ids: list[str], seconds: float, group: ProcessGroup, session, keys: wire.Keys):
+    """With a distraction schedule, the thread that stops and continues the agents on it; else None."""
+    plan = distraction_plan(args, robot_ids, seconds)
+    if not plan:
+        return None
+    from tools.run.distraction import ProcessDistractor
+
+    distractor = ProcessDistractor(plan, group.signal)
+    session.declare_subscriber(keys.state, distractor.on_state)
+    print(f"{len(plan)} distraction(s) of {args.distraction_seconds:g} simulated s scheduled: "
+          f"{', '.join(f'{d.robot_id} at {d.leave_s:.1f} s' for d in plan[:6])}{' ...' if len(plan) > 6 else ''}",
+          file=sys.stderr)
+    return distractor
 
 
 def _config_args(zenoh_config: Path | None) -> list[str]:

@@ -6,10 +6,12 @@ from datetime import datetime
 from pathlib import Path
 
 from tools.cli.args import (UsageError, add_agent_group_arguments, add_duration, add_network, add_world_options,
-                            check_kinds, load_scenario, positive_int, scenario_file, sim_seconds,
+                            check_kinds, load_scenario, positive_float, positive_int, scenario_file, sim_seconds,
                             stop_on_signals)
 from tools.run import spawn
 from world.protocol.session import free_port, tcp_port_in_use
+
+DISTRACTION_SECONDS = 60.0
 
 HELP = "world, N agent processes and a recorder, with a summary at the end"
 DESCRIPTION = ("Start the world, one OS process per robot and the recorder; print each robot's pid (kill -9 one to "
@@ -30,6 +32,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", type=Path, default=Path("runs"),
                         help="directory under which a run directory is made (default: %(default)s)")
     add_network(parser, listen=True)
+    parser.add_argument("--distraction-rate", type=positive_float, metavar="PER_HOUR",
+                        help="distract each robot at random, this many times per hour of work (a Poisson schedule "
+                             "from --seed, the same on both transports): over Zenoh SIGSTOP to its process, "
+                             "SIGCONT when it is due back; in-process its agent leaves the loop and comes back")
+    parser.add_argument("--distraction-seconds", type=positive_float, metavar="D",
+                        help="how long each distraction lasts, in simulated seconds (default: 60)")
     parser.add_argument("--secure", action="store_true",
                         help="per-run credentials (one login per agent, the recorder and the operator) and Zenoh "
                              "access control on the world: each agent may only use its own keys, the recorder "
@@ -46,6 +54,10 @@ def main(args) -> int:
         raise UsageError(f"--out {args.out} is a file, not a directory")
     if args.secure and args.transport == "inproc":
         raise UsageError("--secure secures Zenoh sessions: it needs --transport zenoh")
+    if args.distraction_seconds is not None and args.distraction_rate is None:
+        raise UsageError("--distraction-seconds needs --distraction-rate")
+    if args.distraction_seconds is None:
+        args.distraction_seconds = DISTRACTION_SECONDS
     robot_ids = spawn.group_ids(args, args.robots)
     args.robots = len(robot_ids)
     check_kinds(load_scenario(args), robot_ids)

@@ -1,0 +1,124 @@
+"""Distraction schedules, and in-process runs that take out and put back exactly the robots a schedule names."""
+from __future__ import annotations
+
+import math
+import signal
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from tools.errors import InputError
+from tools.run.distraction import BACK, LEAVE, ProcessDistractor, Timetable, robot_schedule, schedule, steps
+from tools.run.inproc import default_agents, run_inproc
+from world import protocol as wire
+from world.protocol.scenario import Scenario
+
+IDS = [f"r{i}" for i in range(6)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(rate=st.floats(0.5, 500.0), seconds=st.floats(0.1, 3000.0), sim=st.floats(1.0, 40000.0),
+       seed=st.integers(0, 2**40), robots=st.integers(1, 6))
+def test_a_schedule_is_seeded_per_robot_and_never_overlaps_a_robots_own_distractions(rate, seconds, sim, seed,
+                                                                                    robots):
+    ids = IDS[:robots]
+    plan = schedule(ids, rate, seconds, sim, seed)
+    assert plan == schedule(ids, rate, seconds, sim, seed)
+    assert [d.leave_s for d in plan] == sorted(d.leave_s for d in plan)
+    for rid in ids:
+        own = [d for d in plan if d.robot_id == rid]
+        assert own == robot_schedule(rid, rate, seconds, sim, seed)   # whoever else is in the run
+        assert all(0 < d.leave_s < sim and math.isclose(d.back_s - d.leave_s, seconds) for d in own)
+        assert all(a.back_s <= b.leave_s for a, b in zip(own, own[1:]))
+    walk = steps(plan)
+    assert sorted(s[0] for s in walk) == [s[0] for s in walk] and len(walk) == 2 * len(plan)
+
+
+def test_the_rate_is_per_hour_of_work_and_another_seed_gives_another_schedule():
+    hours, rate, seconds = 2000.0, 3.0, 600.0
+    plan = robot_schedule("r0", rate, seconds, hours * 3600.0, seed=1)
+    working_hours = hours - len(plan) * seconds / 3600.0
+    assert len(plan) / working_hours == pytest.approx(rate, rel=0.05)
+    assert robot_schedule("r0", rate, seconds, 36000.0, seed=2) != robot_schedule("r0", rate, seconds, 36000.0, 1)
+
+
+@pytest.mark.parametrize("rate, seconds", [(0.0, 10.0), (1.0, 0.0), (-1.0, 5.0)])
+def test_a_rate_or_duration_that_is_not_positive_is_input_error(rate, seconds):
+    with pytest.raises(InputError, match="positive"):
+        schedule(IDS, rate, seconds, 100.0, 0)
+
+
+def test_the_timetable_hands_out_each_step_once_and_returns_first_at_one_instant():
+    plan = schedule(IDS[:3], 60.0, 20.0, 600.0, seed=3)
+    table = Timetable(plan)
+    taken = []
+    for stamp in range(0, 700 * 10**9, 10**8):
+        taken += table.due(stamp)
+    assert taken == steps(plan) and not table.pending() and table.due(10**15) == []
+    same_instant = steps((plan[0], type(plan[0])("r5", plan[0].back_s, plan[0].back_s + 1.0)))
+    assert [s[1] for s in same_instant if s[0] == round(plan[0].back_s * 1e9)] == [BACK, LEAVE]
+
+
+def test_the_process_distractor_stops_and_continues_the_named_processes_and_releases_the_stopped_ones():
+    plan = schedule(IDS[:2], 120.0, 30.0, 300.0, seed=4)
+    sent = []
+    distractor = ProcessDistractor(plan, lambda rid, sig: sent.append((rid, sig)))
+    for stamp in range(0, 301 * 10**9, 5 * 10**8):
+        distractor.advance(stamp)
+    want = [(rid, signal.SIGSTOP if step == LEAVE else signal.SIGCONT) for _, step, rid in steps(plan)
+            if _ <= 300 * 10**9]
+    assert sent == want
+    still_out = sorted({d.robot_id for d in plan if d.back_s > 300.0})
+    sent.clear()
+    assert distractor.release(then=signal.SIGTERM) == still_out
+    assert sent == [x for rid in still_out for x in ((rid, signal.SIGCONT), (rid, signal.SIGTERM))]
+    distractor.advance(10**15)
+    assert sent[2 * len(still_out):] == []   # closed: nothing more
+
+
+def _ticks(stamp_s: float, dt_ns: int) -> int:
+    """The first tick boundary at or after a simulated time."""
+    return -(-round(stamp_s * 1e9) // dt_ns)
+
+
+def test_in_process_a_schedule_removes_and_readmits_exactly_the_robots_it_names_with_their_memory():
+    scenario, seconds, seed = Scenario(), 400.0, 5
+    plan = schedule(IDS[:3], 30.0, 40.0, seconds, seed)
+    assert len(plan) >= 4 and len({d.robot_id for d in plan}) >= 2
+    dt_ns = round(scenario.clock.dt * 1e9)
+    seen, statuses = [], []
+
+    def on_message(key: str, msg) -> None:
+        if isinstance(msg, (wire.RemovalEvent, wire.JoinEvent)) and msg.stamp_ns > 0:
+            seen.append((msg.stamp_ns, "leave" if isinstance(msg, wire.RemovalEvent) else "back", msg.robot_id))
+        elif isinstance(msg, wire.AgentStatus):
+            statuses.append(msg)
+
+    result = run_inproc(scenario, default_agents(3, "vc", seed), seed, seconds, on_message=on_message,
+                        distractions=plan)
+    end_ns = round(seconds * 1e9)
+    # removed at the boundary of the tick it is due (before that tick is stepped); back one tick after it is due
+    want = [(_ticks(t / 1e9, dt_ns) * dt_ns + (dt_ns if step == BACK else 0), step, rid)
+            for t, step, rid in steps(plan)]
+    assert seen == [w for w in want if w[0] < end_ns]
+    checked = 0
+    for d in plan:
+        if d.back_s < seconds - 1.0:
+            before = [s for s in statuses if s.robot_id == d.robot_id and s.stamp_ns < d.leave_s * 1e9]
+            after = [s for s in statuses if s.robot_id == d.robot_id and s.stamp_ns > d.back_s * 1e9]
+            if before and after:   # the same agent: its count of decisions goes on, it does not start again
+                assert after[0].decisions > before[-1].decisions > 0
+                checked += 1
+    assert checked >= 2
+    assert sorted(result.agents) == IDS[:3]
+
+
+def test_without_distractions_the_run_is_the_same_as_with_an_empty_schedule():
+    scenario, seed = Scenario(), 2
+
+    def record(**kw) -> list[bytes]:
+        out: list[bytes] = []
+        run_inproc(scenario, default_agents(2, "vc", seed), seed, 30.0, sink=lambda k, p: out.append(p), **kw)
+        return out
+
+    assert record() == record(distractions=()) != record(distractions=schedule(IDS[:2], 3600.0, 5.0, 30.0, seed))
