@@ -322,7 +322,11 @@ def distraction_plan(args, robot_ids: list[str], seconds: float) -> tuple:
     rate = getattr(args, "distraction_rate", None)
     if rate is None:
         return ()
-    return schedule(robot_ids, rate, args.distraction_seconds, seconds, args.seed)
+    plan = schedule(robot_ids, rate, args.distraction_seconds, seconds, args.seed)
+    shown = ", ".join(f"{d.robot_id} at {d.leave_s:.1f} s" for d in plan[:6]) + (" ..." if len(plan) > 6 else "")
+    print(f"{len(plan)} distraction(s) of {args.distraction_seconds:g} simulated s scheduled: {shown}",
+          file=sys.stderr)
+    return plan
 
 
 def _distractor(args, robot_ids: list[str], seconds: float, group: ProcessGroup, session, keys: wire.Keys):
@@ -334,9 +338,6 @@ def _distractor(args, robot_ids: list[str], seconds: float, group: ProcessGroup,
 
     distractor = ProcessDistractor(plan, group.signal)
     session.declare_subscriber(keys.state, distractor.on_state)
-    print(f"{len(plan)} distraction(s) of {args.distraction_seconds:g} simulated s scheduled: "
-          f"{', '.join(f'{d.robot_id} at {d.leave_s:.1f} s' for d in plan[:6])}{' ...' if len(plan) > 6 else ''}",
-          file=sys.stderr)
     return distractor
 
 
