@@ -94,6 +94,6 @@ def test_distraction_seconds_without_a_rate_is_one_line_and_status_2(tmp_path):
     from tests.processes import assert_one_line_error
 
     result = vchain("run", "--transport", "inproc", "--distraction-seconds", "5", "--out", tmp_path)
-    assert_one_line_error(result, "--distraction-seconds needs --distraction-rate")
+    assert_one_line_error(result, "--distraction-seconds and --distraction-seed need --distraction-rate")
     result = vchain("run", "--transport", "inproc", "--distraction-rate", "0", "--out", tmp_path)
     assert_one_line_error(result, "--distraction-rate")

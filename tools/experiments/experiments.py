@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tools.errors import InputError
+from tools.experiments import distraction
 from tools.experiments.provenance import code_fingerprint
 from tools.experiments.trials import ResumeMismatch, TrialSpec, failures, load_result, trial_seed
 
@@ -62,9 +63,11 @@ PHASES = {
     "swap": Phase("swap", "6.4", 5, SWAPPED_HOURS, 50.0 / 60.0, ("vc", "random"), source="vacancy",
                   swap_values=True, title="Changing sub-task values"),
 }
+PHASES["distraction"] = Phase("distraction", "ext.", 6, 5.0, 1.0, ("vc", "random", "static"), source="initial",
+                              static_high=3, title="Distractions: robots that leave and come back")
 CALIBRATE = Phase("calibrate", "-", 6, 2.0, 0.25, (), title="Calibration: every static allocation")
 ORDER = ("initial", "vacancy", "no-vacancy", "swap")
-NAMES = (*ORDER, "all", "calibrate")
+NAMES = (*ORDER, "all", "distraction", "calibrate")
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,8 @@ class ExperimentOptions:
     calibration: Path | None = None  # measured c(n, m), copied to out/calibration.json
     alpha: float = 0.10              # significance level of the t-tests
     scenario: Path | None = None     # scenario TOML of every trial; None: the paper's
+    distraction_rate: float = distraction.RATE        # per robot-hour at the paper's scale (phase distraction)
+    distraction_seconds: float = distraction.SECONDS  # simulated s at the paper's scale
 
 
 # ---------------------------------------------------------------- building the specs
@@ -172,6 +177,9 @@ def build_specs(phase: Phase, options: ExperimentOptions) -> tuple[list[TrialSpe
         if phase.swap_values:
             values = values[::-1]
         kw = dict(values=tuple(values), removed=removed, source=str(src_dir))
+        if phase.name == "distraction":
+            kw["distraction"] = (*distraction.scaled(options.distraction_rate, options.distraction_seconds, d["scale"]),
+                                 trial_seed(options.seed, "distraction:schedule", i))   # one for the trial's groups
         for group in phase.groups:
             if group == "vc":
                 specs.append(_spec(phase, group, i, options, ids, d, qtables_in=src_dir / "qtables", **kw))

@@ -10,8 +10,8 @@ from pathlib import Path
 # that turns a trial into its result.json (the analysis and the allocation tables it calls, and the recorder's
 # reader for trials over Zenoh). Reports, figures and the command line are left out, so editing them does not mark
 # the phases of a batch as mixed.
-TRIAL_SOURCES = ("world", "robot_agent", "tools/run/inproc.py", "tools/experiments/trials.py",
-                 "tools/experiments/remote.py", "tools/experiments/engine.py",
+TRIAL_SOURCES = ("world", "robot_agent", "tools/run/inproc.py", "tools/run/distraction.py",
+                 "tools/experiments/trials.py", "tools/experiments/remote.py", "tools/experiments/engine.py",
                  "tools/experiments/experiments.py", "tools/experiments/calibrate.py", "tools/analysis/states.py",
                  "tools/experiments/allocation.py", "tools/recording/reader.py", "tools/recording/recorder.py")
 ROOT = Path(__file__).resolve().parents[2]

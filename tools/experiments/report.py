@@ -13,17 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.experiments import stats
+from tools.experiments import distraction, stats
 from tools.experiments.allocation import (best_static, circuit_segments, completion_table, count_on, lasting_moves,
                                           load_calibration, merge_tables, table_to_json)
 from tools.experiments.trials import ERROR_FILE, load_result
 
-ORDER = ("initial", "vacancy", "no-vacancy", "swap", "calibrate")
-SECTIONS = {"initial": "6.1", "vacancy": "6.2", "no-vacancy": "6.3", "swap": "6.4", "calibrate": "-"}
+ORDER = ("initial", "vacancy", "no-vacancy", "swap", "distraction", "calibrate")
+SECTIONS = {"initial": "6.1", "vacancy": "6.2", "no-vacancy": "6.3", "swap": "6.4", "distraction": "ext.",
+            "calibrate": "-"}
 TITLES = {"initial": "Initial task distribution", "vacancy": "Vacancy from robot breakdown",
           "no-vacancy": "Breakdown without vacancy", "swap": "Changing sub-task values",
-          "calibrate": "Calibration of c(n, m)"}
-SOURCES = {"vacancy": "initial", "no-vacancy": "initial", "swap": "vacancy"}
+          "distraction": "Distractions: robots that leave and come back", "calibrate": "Calibration of c(n, m)"}
+SOURCES = {"vacancy": "initial", "no-vacancy": "initial", "swap": "vacancy", "distraction": "initial"}
 GROUP_NAMES = {"vc": "learning (VC, A)", "random": "random (R)", "static": "static (S)"}
 COLORS = {"vc": "#1f5fa8", "random": "#d08a1e", "static": "#3b8e3b"}
 
@@ -455,6 +456,9 @@ def build(out: Path, alpha: float = stats.ALPHA) -> Path:
             continue
         m = meta.get(exp, {})
         agg = experiment_aggregate(exp, data, c, m, m.get("alpha", alpha))
+        if exp == "distraction":   # its own analysis and claims (tools/experiments/distraction.py)
+            agg["distraction"] = distraction.aggregate(out, data[exp], m.get("time_scale", 1.0), m.get("alpha", alpha))
+            agg["claims"] = agg["distraction"]["claims"]
         aggregates[exp] = agg
         write_trials_csv(out / exp / "trials.csv", exp, data[exp])
         if exp == "calibrate":
@@ -609,6 +613,8 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
             L += ["", f"In {filled} of {len(rows)} trials more robots were dedicated to the high-value circuit at "
                   f"the end than at the start (a vacancy filled).", "",
                   f"![timeline](figures/{exp}-timeline.png)", ""]
+        if agg.get("distraction"):
+            L += [""] + distraction.report_lines(agg["distraction"])
         L.append("")
     # beyond the paper
     L += ["## Completion frequencies c(n, m)", "", f"Source: {c_source}.", "",

@@ -68,6 +68,7 @@ class TrialSpec:
     removed: str | None = None               # the robot left out relative to the source trial (bookkeeping)
     source: str | None = None                # the trial whose Q-tables this one starts from (bookkeeping)
     scenario: Path | None = None             # scenario TOML; None: the paper's
+    distraction: tuple[float, float, int] | None = None   # (per robot-hour, simulated s, schedule seed)
 
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
@@ -98,6 +99,10 @@ class TrialSpec:
             if record[key] is not None:
                 record[key] = list(record[key])
         record["windows"] = [list(w) for w in self.windows]
+        if self.distraction is None:   # absent, so that the specs (and results) of other trials stay as they were
+            del record["distraction"]
+        else:
+            record["distraction"] = list(self.distraction)
         return record
 
     @classmethod
@@ -107,7 +112,7 @@ class TrialSpec:
         for key in ("out_dir", "qtables_in", "qtables_out", "scenario"):
             if kw.get(key) is not None:
                 kw[key] = Path(kw[key])
-        for key in ("robot_ids", "circuits", "values"):
+        for key in ("robot_ids", "circuits", "values", "distraction"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
         kw["windows"] = tuple((str(n), float(a), float(b)) for n, a, b in kw.get("windows", ()))
@@ -186,9 +191,20 @@ def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int],
         elif key.endswith("/status"):
             tallies.setdefault(msg.robot_id, []).append((msg.stamp_ns, msg.avoidances))
 
-    result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, on_message=on_message)
+    result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, on_message=on_message,
+                        distractions=distractions_of(spec))
     avoidances = {rid: int(agent.tally.avoidances) for rid, agent in result.agents.items()}
     return payloads, avoidances, tallies
+
+
+def distractions_of(spec: TrialSpec) -> tuple:
+    """The trial's distraction schedule (empty without one): from its seed, as `vchain run` makes it."""
+    from tools.run.distraction import schedule
+
+    if spec.distraction is None:
+        return ()
+    rate, seconds, seed = spec.distraction
+    return schedule(spec.robot_ids, rate, seconds, spec.sim_seconds, int(seed))
 
 
 def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int], Tallies]:
@@ -207,6 +223,10 @@ def _run_zenoh(spec: TrialSpec) -> tuple[list[bytes], dict[str, int], Tallies]:
         argv += ["--values", ",".join(repr(float(v)) for v in spec.values)]
     if spec.scenario is not None:
         argv += ["--scenario", str(spec.scenario)]
+    if spec.distraction is not None:
+        rate, seconds, seed = spec.distraction
+        argv += ["--distraction-rate", repr(rate), "--distraction-seconds", repr(seconds),
+                 "--distraction-seed", str(int(seed))]
     if spec.controller == "static":
         circuits = list(spec.circuits)
         if circuits != sorted(circuits):

@@ -316,13 +316,15 @@ def run_in_process(args, robot_ids: list[str], circuits: list[int], seconds: flo
 
 
 def distraction_plan(args, robot_ids: list[str], seconds: float) -> tuple:
-    """The run's distractions (none without --distraction-rate), from its seed: the same on both transports."""
+    """The run's distractions (none without --distraction-rate), from its seed (or --distraction-seed): the same
+    on both transports."""
     from tools.run.distraction import schedule
 
     rate = getattr(args, "distraction_rate", None)
     if rate is None:
         return ()
-    plan = schedule(robot_ids, rate, args.distraction_seconds, seconds, args.seed)
+    seed = args.seed if getattr(args, "distraction_seed", None) is None else args.distraction_seed
+    plan = schedule(robot_ids, rate, args.distraction_seconds, seconds, seed)
     shown = ", ".join(f"{d.robot_id} at {d.leave_s:.1f} s" for d in plan[:6]) + (" ..." if len(plan) > 6 else "")
     print(f"{len(plan)} distraction(s) of {args.distraction_seconds:g} simulated s scheduled: {shown}",
           file=sys.stderr)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tools.cli.args import UsageError, add_engine_options, engine_settings, positive_int, scenario_file
+from tools.cli.args import (UsageError, add_engine_options, engine_settings, positive_float, positive_int,
+                            scenario_file)
+from tools.experiments import distraction
 from tools.experiments.allocation import load_calibration
 from tools.experiments.engine import Engine
 from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES, ExperimentOptions, run_experiment
@@ -46,10 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=(*NAMES, HETEROGENEOUS), metavar="NAME",
                         help="initial (6.1), vacancy (6.2), no-vacancy (6.3), swap (6.4), all (the four in "
                              "order, each from the Q-tables of the one before), calibrate (every static "
-                             "allocation of 6 and 5 robots, for c(n, m) and the best static line), or "
+                             "allocation of 6 and 5 robots, for c(n, m) and the best static line), "
                              "heterogeneous (fast and slow robots, the scenario 'heterogeneous' unless --scenario: "
                              "calibration by mix of kinds, learning against random and the best static, a "
-                             "breakdown of each kind)")
+                             "breakdown of each kind), or distraction (robots distracted at random, from "
+                             "initial's Q-tables)")
     parser.add_argument("--trials", type=positive_int, default=20, help="trials per group (default: %(default)s)")
     add_engine_options(parser)
     parser.add_argument("--seed", type=int, default=0,
@@ -82,6 +85,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", type=Path, default=None, metavar="FILE",
                         help="scenario TOML file of every trial, or a packaged scenario's name (default: the "
                              "paper's world)")
+    parser.add_argument("--distraction-rate", type=positive_float, default=distraction.RATE, metavar="PER_HOUR",
+                        help="distraction: each robot's distractions per hour of work at the paper's time scale "
+                             "(scaled with --time-scale; default: %(default)s)")
+    parser.add_argument("--distraction-seconds", type=positive_float, default=distraction.SECONDS, metavar="D",
+                        help="distraction: how long each lasts, simulated s at the paper's time scale "
+                             "(default: %(default)s)")
     parser.add_argument("--alpha", type=float, default=0.10,
                         help="significance level of the t-tests (default: the paper's 90%% level, 0.10)")
 
@@ -116,4 +125,5 @@ def options_from(args) -> ExperimentOptions:
     return ExperimentOptions(name=args.name, trials=args.trials, seed=args.seed, out=args.out,
                              time_scale=args.time_scale, transport=args.transport, resume=args.resume,
                              source=args.source, calibration=args.calibration, alpha=args.alpha,
-                             scenario=args.scenario)
+                             scenario=args.scenario, distraction_rate=args.distraction_rate,
+                             distraction_seconds=args.distraction_seconds)

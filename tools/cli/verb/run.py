@@ -38,6 +38,8 @@ def add_arguments(parser) -> None:
                              "SIGCONT when it is due back; in-process its agent leaves the loop and comes back")
     parser.add_argument("--distraction-seconds", type=positive_float, metavar="D",
                         help="how long each distraction lasts, in simulated seconds (default: 60)")
+    parser.add_argument("--distraction-seed", type=int, metavar="N",
+                        help="seed of the distraction schedule (default: --seed)")
     parser.add_argument("--secure", action="store_true",
                         help="per-run credentials (one login per agent, the recorder and the operator) and Zenoh "
                              "access control on the world: each agent may only use its own keys, the recorder "
@@ -54,8 +56,8 @@ def main(args) -> int:
         raise UsageError(f"--out {args.out} is a file, not a directory")
     if args.secure and args.transport == "inproc":
         raise UsageError("--secure secures Zenoh sessions: it needs --transport zenoh")
-    if args.distraction_seconds is not None and args.distraction_rate is None:
-        raise UsageError("--distraction-seconds needs --distraction-rate")
+    if args.distraction_rate is None and (args.distraction_seconds, args.distraction_seed) != (None, None):
+        raise UsageError("--distraction-seconds and --distraction-seed need --distraction-rate")
     if args.distraction_seconds is None:
         args.distraction_seconds = DISTRACTION_SECONDS
     robot_ids = spawn.group_ids(args, args.robots)
