@@ -97,3 +97,19 @@ def test_distraction_seconds_without_a_rate_is_one_line_and_status_2(tmp_path):
     assert_one_line_error(result, "--distraction-seconds and --distraction-seed need --distraction-rate")
     result = vchain("run", "--transport", "inproc", "--distraction-rate", "0", "--out", tmp_path)
     assert_one_line_error(result, "--distraction-rate")
+
+
+def test_a_trial_over_zenoh_is_distracted_on_its_specs_schedule_not_on_its_own_seed(tmp_path):
+    from tools.experiments.trials import TrialSpec, distractions_of, load_events, run_trial
+
+    spec = TrialSpec(experiment="distraction", group="random", trial=0, seed=11, robot_ids=tuple(IDS),
+                     controller="random", sim_seconds=200.0, stable_start=20.0, out_dir=tmp_path / "trial",
+                     transport="zenoh", distraction=(40.0, 30.0, SEED))
+    plan = distractions_of(spec)
+    assert plan != schedule(IDS, 40.0, 30.0, 200.0, spec.seed) and len(plan) >= 3
+    result = run_trial(spec)
+    assert result["spec"]["distraction"] == [40.0, 30.0, SEED]
+    removals = [(e.stamp_ns / 1e9, e.robot_id) for e in load_events(tmp_path / "trial")
+                if isinstance(e, wire.RemovalEvent)]
+    assert [r for _, r in removals] == [d.robot_id for d in plan]
+    assert all(d.leave_s <= t <= d.leave_s + LEAVE_LAG_S for (t, _), d in zip(removals, plan))
