@@ -22,12 +22,12 @@ LEAVE_LAG_S = 5.0    # simulated: lockstep waits for the stopped agent until its
 BACK_LAG_S = 60.0    # simulated: the continued agent's session reconnects (Zenoh's back-off), at tens of x real time
 
 
-def _run(tmp_path: Path, transport: str) -> tuple[Path, str, float]:
+def _run(tmp_path: Path, transport: str, *extra) -> tuple[Path, str, float]:
     out = tmp_path / transport
     started = time.monotonic()
     result = vchain("run", "--transport", transport, "--robots", "3", "--seed", SEED, "--sim-seconds", SIM,
                     "--distraction-rate", RATE, "--distraction-seconds", SECONDS, "--out", out,
-                    "--namespace", f"dis_{uuid.uuid4().hex[:8]}", timeout=300, check=True)
+                    "--namespace", f"dis_{uuid.uuid4().hex[:8]}", *extra, timeout=300, check=True)
     return next(out.glob("*/run.mcap")), result.stderr, time.monotonic() - started
 
 
@@ -75,6 +75,17 @@ def test_over_zenoh_sigstop_removes_and_sigcont_readmits_exactly_the_scheduled_r
     memory = [_decisions_go_on(statuses, d.robot_id, d.leave_s, d.back_s) for d in plan if d.back_s < SIM]
     assert all(m is not False for m in memory) and memory.count(True) >= 2, memory
     assert wall < 120   # r1, stopped at the end, was continued and stopped at once, not after a grace period
+
+
+def test_a_secure_run_is_distracted_too_and_a_leave_due_before_the_return_was_admitted_waits_for_it(tmp_path):
+    plan = schedule(["r0", "r1"], 60.0, 20.0, 150.0, 1)
+    assert [d.robot_id for d in plan] == ["r1", "r1"] and plan[1].leave_s - plan[0].back_s < 1.0
+    out = tmp_path / "secure"
+    vchain("run", "--secure", "--robots", "2", "--seed", "1", "--sim-seconds", "150", "--distraction-rate", "60",
+           "--distraction-seconds", "20", "--out", out, timeout=300, check=True)
+    changes, _ = _read(next(out.glob("*/run.mcap")))
+    assert [(step, rid) for _, step, rid in changes] == [(LEAVE, "r1"), (BACK, "r1"), (LEAVE, "r1"), (BACK, "r1")]
+    assert all(t >= due / 1e9 for (t, _, _), (due, _, _) in zip(changes, steps(plan)))
 
 
 def test_in_process_the_same_seed_gives_the_same_removals_and_admissions_at_their_ticks(tmp_path, plan):

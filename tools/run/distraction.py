@@ -83,16 +83,25 @@ class Timetable:
         return self._steps[self._next:]
 
 
+WORKING, STOPPING, AWAY, REJOINING = "working", "stopping", "away", "rejoining"
+
+
 class ProcessDistractor:
     """Over Zenoh a distraction is SIGSTOP to the robot's process and SIGCONT when it is due back, on the world's
     simulated clock (the stamps of its state messages). The world's liveliness lease removes the stopped robot;
-    continued, its Zenoh session reconnects and the robot rejoins with the memory it had."""
+    continued, its Zenoh session reconnects and the world admits it again, with the memory it had.
+
+    Each robot goes working -> stopping -> away -> rejoining -> working, the world's removal and join events
+    moving it on. A step that comes due before the world has caught up (a leave while the robot is still rejoining,
+    a return before the lease has removed it) waits for that event, so that the world removes and admits the
+    robots in the schedule's order, a little late, and never misses a short absence."""
 
     def __init__(self, plan: tuple[Distraction, ...], send: Callable[[str, int], None]):
         self.timetable = Timetable(plan)
         self.send = send                  # (robot id, signal): e.g. ProcessGroup.signal
-        self.stopped: set[str] = set()
-        self.done: list[tuple[int, str, str]] = []   # the steps taken, as (stamp of the state that was due, ...)
+        self.phase: dict[str, str] = {}   # robot -> WORKING (if absent) ... REJOINING
+        self.waiting: dict[str, list[str]] = {}   # robot -> steps due but not yet taken, in order
+        self.done: list[tuple[str, str]] = []     # (step, robot) as taken
         self.lock = threading.Lock()
         self.closed = False
 
@@ -100,32 +109,58 @@ class ProcessDistractor:
         try:
             _, stamp_ns = wire.peek(sample.payload.to_bytes())
         except wire.ProtocolError:
-            return   # not ours to count: the world's own messages
+            return   # not ours to count: the world counts what it is sent
         if stamp_ns is not None:
             self.advance(stamp_ns)
 
+    def on_event(self, sample) -> None:
+        try:
+            kind, _ = wire.peek(sample.payload.to_bytes())
+            if kind in (wire.RemovalEvent, wire.JoinEvent):
+                event = wire.decode(sample.payload.to_bytes(), kind)
+                self.world_saw(event.robot_id, kind is wire.RemovalEvent)
+        except wire.ProtocolError:
+            return
+
     def advance(self, stamp_ns: int) -> None:
         with self.lock:
-            if self.closed:
-                return
             for _, step, robot_id in self.timetable.due(stamp_ns):
-                if step == LEAVE:
-                    self.send(robot_id, signal.SIGSTOP)
-                    self.stopped.add(robot_id)
-                else:
-                    self.send(robot_id, signal.SIGCONT)
-                    self.stopped.discard(robot_id)
-                self.done.append((stamp_ns, step, robot_id))
+                self.waiting.setdefault(robot_id, []).append(step)
+                self._take(robot_id)
+
+    def world_saw(self, robot_id: str, removed: bool) -> None:
+        """The world removed (or admitted) the robot: a stopped one is away, a continued one back at work."""
+        with self.lock:
+            phase = self.phase.get(robot_id, WORKING)
+            if removed and phase == STOPPING:
+                self.phase[robot_id] = AWAY
+            elif not removed and phase == REJOINING:
+                self.phase[robot_id] = WORKING
+            self._take(robot_id)
+
+    def _take(self, robot_id: str) -> None:
+        queue = self.waiting.get(robot_id, [])
+        while queue and not self.closed:
+            phase = self.phase.get(robot_id, WORKING)
+            if queue[0] == LEAVE and phase == WORKING:
+                self.send(robot_id, signal.SIGSTOP)
+                self.phase[robot_id] = STOPPING
+            elif queue[0] == BACK and phase == AWAY:
+                self.send(robot_id, signal.SIGCONT)
+                self.phase[robot_id] = REJOINING
+            else:
+                return
+            self.done.append((queue.pop(0), robot_id))
 
     def release(self, then: int | None = None) -> list[str]:
         """No more steps; every robot still stopped is continued (and sent `then`, e.g. SIGTERM: a run that is
         over has no world for it to rejoin). Returns those robots."""
         with self.lock:
             self.closed = True
-            robots = sorted(self.stopped, key=wire.robot_index)
+            robots = sorted((r for r, p in self.phase.items() if p in (STOPPING, AWAY)), key=wire.robot_index)
             for robot_id in robots:
                 self.send(robot_id, signal.SIGCONT)
                 if then is not None:
                     self.send(robot_id, then)
-            self.stopped.clear()
+                self.phase[robot_id] = REJOINING
             return robots

@@ -77,10 +77,12 @@ def recorder_rules(keys: wire.Keys) -> list[dict]:
 
 
 def operator_rules(keys: wire.Keys) -> list[dict]:
-    """The operator (the spawner and `vchain set-values`) watches events and progress and may change task values."""
+    """The operator (the spawner and `vchain set-values`) watches events, progress and the world's state (whose
+    stamps time a run's distractions) and may change task values."""
+    watched = [keys.all_events, keys.progress, keys.state]
     return [
-        _rule("operator-subscribe", "ingress", ["declare_subscriber"], [keys.all_events, keys.progress]),
-        _rule("operator-receive", "egress", ["put"], [keys.all_events, keys.progress]),
+        _rule("operator-subscribe", "ingress", ["declare_subscriber"], watched),
+        _rule("operator-receive", "egress", ["put"], watched),
         _rule("operator-set-values", "ingress", ["query"], [keys.set_values]),
         _rule("operator-values-reply", "egress", ["reply"], [keys.set_values]),
         *_reads_world("operator", keys),

@@ -340,6 +340,7 @@ def _distractor(args, robot_ids: list[str], seconds: float, group: ProcessGroup,
 
     distractor = ProcessDistractor(plan, group.signal)
     session.declare_subscriber(keys.state, distractor.on_state)
+    session.declare_subscriber(keys.all_events, distractor.on_event)
     return distractor
 
 

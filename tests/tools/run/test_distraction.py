@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from tools.errors import InputError
-from tools.run.distraction import BACK, LEAVE, ProcessDistractor, Timetable, robot_schedule, schedule, steps
+from tools.run.distraction import (BACK, LEAVE, Distraction, ProcessDistractor, Timetable, robot_schedule, schedule,
+                                   steps)
 from tools.run.inproc import default_agents, run_inproc
 from world import protocol as wire
 from world.protocol.scenario import Scenario
@@ -59,21 +60,48 @@ def test_the_timetable_hands_out_each_step_once_and_returns_first_at_one_instant
     assert [s[1] for s in same_instant if s[0] == round(plan[0].back_s * 1e9)] == [BACK, LEAVE]
 
 
-def test_the_process_distractor_stops_and_continues_the_named_processes_and_releases_the_stopped_ones():
+def test_the_process_distractor_stops_and_continues_the_named_processes_as_the_world_removes_and_admits_them():
     plan = schedule(IDS[:2], 120.0, 30.0, 300.0, seed=4)
-    sent = []
+    sent: list = []
     distractor = ProcessDistractor(plan, lambda rid, sig: sent.append((rid, sig)))
+
+    def world(rid: str, sig: int) -> None:   # a world that removes a stopped robot and admits a continued one
+        sent.append((rid, sig))
+        news.append((rid, sig == signal.SIGSTOP))
+
+    news: list = []
+    distractor.send = world
     for stamp in range(0, 301 * 10**9, 5 * 10**8):
         distractor.advance(stamp)
-    want = [(rid, signal.SIGSTOP if step == LEAVE else signal.SIGCONT) for _, step, rid in steps(plan)
-            if _ <= 300 * 10**9]
-    assert sent == want
+        while news:   # by the next state message, as Zenoh would bring them
+            distractor.world_saw(*news.pop(0))
+    want = [(rid, signal.SIGSTOP if step == LEAVE else signal.SIGCONT) for t, step, rid in steps(plan)
+            if t <= 300 * 10**9]
+    assert sent == want and len(want) >= 4
     still_out = sorted({d.robot_id for d in plan if d.back_s > 300.0})
     sent.clear()
     assert distractor.release(then=signal.SIGTERM) == still_out
     assert sent == [x for rid in still_out for x in ((rid, signal.SIGCONT), (rid, signal.SIGTERM))]
     distractor.advance(10**15)
     assert sent[2 * len(still_out):] == []   # closed: nothing more
+
+
+def test_a_step_due_before_the_world_has_caught_up_waits_for_the_removal_or_the_admission():
+    first, second = Distraction("r1", 10.0, 20.0), Distraction("r1", 20.5, 40.0)
+    sent: list = []
+    distractor = ProcessDistractor((first, second), lambda rid, sig: sent.append(sig))
+    distractor.advance(25 * 10**9)
+    assert sent == [signal.SIGSTOP]            # its return waits: the lease has not removed it yet
+    distractor.world_saw("r1", removed=True)
+    assert sent == [signal.SIGSTOP, signal.SIGCONT]   # back; the next leave waits for the world to admit it
+    distractor.world_saw("r0", removed=False)
+    assert len(sent) == 2
+    distractor.world_saw("r1", removed=False)
+    assert sent == [signal.SIGSTOP, signal.SIGCONT, signal.SIGSTOP]
+    distractor.advance(50 * 10**9)
+    assert len(sent) == 3   # the second return waits for the second removal
+    distractor.world_saw("r1", removed=True)
+    assert sent[-1] == signal.SIGCONT and [s for s, _ in distractor.done] == [LEAVE, BACK, LEAVE, BACK]
 
 
 def _ticks(stamp_s: float, dt_ns: int) -> int:
