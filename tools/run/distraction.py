@@ -72,15 +72,22 @@ class Timetable:
     def __init__(self, plan: tuple[Distraction, ...]):
         self._steps = steps(plan)
         self._next = 0
+        self._held: list[tuple[int, str, str]] = []
 
     def due(self, stamp_ns: int) -> list[tuple[int, str, str]]:
+        """The steps held back last time, then those that have come due since."""
         start = self._next
         while self._next < len(self._steps) and self._steps[self._next][0] <= stamp_ns:
             self._next += 1
-        return self._steps[start:self._next]
+        held, self._held = self._held, []
+        return held + self._steps[start:self._next]
+
+    def hold(self, step: tuple[int, str, str]) -> None:
+        """Hand this step out again with the next due()."""
+        self._held.append(step)
 
     def pending(self) -> list[tuple[int, str, str]]:
-        return self._steps[self._next:]
+        return self._held + self._steps[self._next:]
 
 
 WORKING, STOPPING, AWAY, REJOINING = "working", "stopping", "away", "rejoining"

@@ -65,13 +65,17 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
 
 def _distract(loop: LockstepLoop, timetable: Timetable) -> list:
     """The removals due at this tick boundary, as the world's lease would remove a stopped agent over Zenoh
-    (before the tick is stepped); the returns join at the boundary, as a continued agent's token does."""
+    (before the tick is stepped); the returns join at the boundary, as a continued agent's token does. A leave due
+    before the robot's return was admitted waits for the next boundary, as it waits over Zenoh."""
     out = []
-    for _, step, robot_id in timetable.due(loop.world.stamp_ns):
+    for due in timetable.due(loop.world.stamp_ns):
+        _, step, robot_id = due
         if step == BACK:
             loop.on_join(robot_id)
-        else:
+        elif robot_id in loop.world.targets:
             out += loop.on_leave(robot_id)
+        else:
+            timetable.hold(due)
     return out
 
 

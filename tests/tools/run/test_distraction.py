@@ -150,3 +150,15 @@ def test_without_distractions_the_run_is_the_same_as_with_an_empty_schedule():
         return out
 
     assert record() == record(distractions=()) != record(distractions=schedule(IDS[:2], 3600.0, 5.0, 30.0, seed))
+
+
+def test_in_process_a_leave_due_in_the_same_tick_as_the_return_waits_until_the_robot_is_back_in_the_arena():
+    plan = (Distraction("r1", 10.0, 20.03), Distraction("r1", 20.06, 30.0))
+    seen = []
+
+    def on_message(key: str, msg) -> None:
+        if isinstance(msg, (wire.RemovalEvent, wire.JoinEvent)) and msg.stamp_ns > 0:
+            seen.append((round(msg.stamp_ns / 1e8) / 10, type(msg).__name__))
+
+    run_inproc(Scenario(), default_agents(2, "vc", 1), 1, 40.0, on_message=on_message, distractions=plan)
+    assert seen == [(10.0, "RemovalEvent"), (20.2, "JoinEvent"), (20.2, "RemovalEvent"), (30.1, "JoinEvent")]
