@@ -188,7 +188,16 @@ def _group_numbers(trials: list[dict], results: list[dict]) -> dict:
             "outcomes": outcomes, "away_share": stats.describe(shares),
             "per_min_none_away": stats.describe([t["away"]["per_min"]["none away"] for t in trials]),
             "per_min_some_away": stats.describe([t["away"]["per_min"]["some away"] for t in trials]),
-            "performance": stats.describe([stats.performance(r) for r in results])}
+            "performance": stats.describe([stats.performance(r) for r in results]),
+            "one_away_states": _one_away_states(results)}
+
+
+def _one_away_states(results: list[dict]) -> dict[str, float | None]:
+    """Mean percent of the stable period's assigned time in each state of the group less one robot."""
+    if not results:
+        return {}
+    names = stats.state_names(stats.robots_of(results[0]) - 1)
+    return {s: stats.describe([r["stable"]["state_percent"].get(s, 0.0) for r in results])["mean"] for s in names}
 
 
 def _away_share(seconds_away: dict[str, float]) -> float:
@@ -226,7 +235,13 @@ def report_lines(agg: dict) -> list[str]:
         L.append(f"| {GROUPS.get(g, g)} | {_fmt(n['per_trial'])} | {_ms(n['away_share'])} | "
                  f"{_ms(n['performance'], 2)} | {_ms(n['per_min_none_away'], 2)} | {_ms(n['per_min_some_away'], 2)} |")
     L += ["", "Weighted deliveries per simulated minute in the stable period, over the time when every robot was "
-          "present and when at least one was away.", "",
+          "present and when at least one was away. The time distribution above counts only the time when all "
+          "were present; with one robot away:", ""]
+    names = next(iter(groups.values()))["one_away_states"]
+    L += ["| group | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    L += [f"| {GROUPS.get(g, g)} | " + " | ".join(_fmt(n["one_away_states"].get(s)) for s in names) + " |"
+          for g, n in groups.items()]
+    L += ["", "Percent of the stable period's assigned time, by the h:l state of the robots present.", "",
           "### Vacancy chains: who fills a distracted robot's slot, and how it unwinds", "",
           f"A slot is filled when another robot moves onto the circuit the distracted robot last served (a move as "
           f"in `vchain analyze`: {MIN_STAY} targets in a row there) while it is away. The unwinding is looked for "
