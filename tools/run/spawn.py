@@ -332,7 +332,8 @@ def distraction_plan(args, robot_ids: list[str], seconds: float) -> tuple:
 
 
 def _distractor(args, robot_ids: list[str], seconds: float, group: ProcessGroup, session, keys: wire.Keys):
-    """With a distraction schedule, the thread that stops and continues the agents on it; else None."""
+    """With a distraction schedule, the callbacks that stop and continue the agents on it (on the operator's
+    session: the world's state and events); else None."""
     plan = distraction_plan(args, robot_ids, seconds)
     if not plan:
         return None
