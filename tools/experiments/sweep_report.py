@@ -40,6 +40,9 @@ def point_row(spec: SweepSpec, point: Point, point_dir: Path) -> dict:
         row["claims reproduced"] = sum(claims.get(c, ("",))[0] == REPRODUCED for c in CLAIMS)
         row["supported claims reproduced"] = sum(claims.get(c, ("",))[0] == REPRODUCED for c in SUPPORTED)
         row["supported claims judged"] = sum(bool(claims.get(c, ("",))[0]) for c in SUPPORTED)
+        judged = row["supported claims judged"]
+        if judged:
+            row["share of judged claims reproduced"] = row["supported claims reproduced"] / judged
     return row
 
 
@@ -151,7 +154,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 
 # ---------------------------------------------------------------- figures
-QUANTITIES = (("supported claims reproduced", "supported claims reproduced (of 18)"),
+QUANTITIES = (("share of judged claims reproduced", "share of the judged claims (of the 18) reproduced"),
               ("c3/c2", "c(n,3) / c(n,2): what a third robot adds"),
               ("c4/c3", "c(n,4) / c(n,3): what a fourth robot adds"),
               ("3:2 - 2:3 /min", "static 3:2 minus static 2:3 (weighted deliveries / min)"),
