@@ -243,8 +243,6 @@ def write_calibration(out: Path, results: list[dict]) -> None:
 def run_experiment(options: ExperimentOptions, engine: Engine) -> int:
     """`vchain experiment NAME` once its options are checked: the phases in order into options.out, the report
     after each; 1 when a trial failed (later phases are then not run)."""
-    from tools.experiments import report
-
     names = list(ORDER) if options.name == "all" else [options.name]
     first = PHASES.get(names[0])
     if first is not None and first.source is not None:
@@ -255,11 +253,22 @@ def run_experiment(options: ExperimentOptions, engine: Engine) -> int:
         shutil.copyfile(options.calibration, options.out / "calibration.json")
     if options.name == "all":
         options = replace(options, source=None)   # each phase starts from the one before it, in OUT
-    failed_all: list[dict] = []
+    failed_all = run_phases([PHASES.get(name, CALIBRATE) for name in names], options, engine)
+    _say_failures(failed_all, later=options.name == "all")
+    print(f"report: {options.out / 'report.md'}")
+    return 1 if failed_all else 0
+
+
+def run_phases(phases: list[Phase], options: ExperimentOptions, engine: Engine, after=None) -> list[dict]:
+    """The phases in order, `after()` and the report after each; the failed trials (a failure stops the phases)."""
+    from tools.experiments import report
+
+    failed: list[dict] = []
     try:
-        for name in names:
-            failed = failures(run_phase(PHASES.get(name, CALIBRATE), options, engine))
-            failed_all += failed
+        for phase in phases:
+            failed = failures(run_phase(phase, options, engine))
+            if after is not None:
+                after()
             report.build(options.out, alpha=options.alpha)
             if failed:
                 break
@@ -267,9 +276,7 @@ def run_experiment(options: ExperimentOptions, engine: Engine) -> int:
         print(f"vchain experiment: interrupted; finished trials are kept under {options.out} "
               f"(run again with --resume)", file=sys.stderr)
         raise
-    _say_failures(failed_all, later=options.name == "all")
-    print(f"report: {options.out / 'report.md'}")
-    return 1 if failed_all else 0
+    return failed
 
 
 def _say_failures(failed: list[dict], later: bool) -> None:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,9 +25,9 @@ from scipy import stats as st
 from tools.errors import InputError
 from tools.experiments import report, stats
 from tools.experiments.allocation import circuit_segments, share_on
-from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, durations, run_phase,
+from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, durations, run_phases,
                                            source_trials)
-from tools.experiments.trials import failures, load_result, trial_seed
+from tools.experiments.trials import load_result, trial_seed
 from world.protocol.scenario import ScenarioError, load, scenario_path
 
 if TYPE_CHECKING:
@@ -162,18 +161,7 @@ def run_heterogeneous(options: ExperimentOptions, engine: Engine) -> int:
     options = replace(options, scenario=scenario, source=None)
     phases(options)   # a scenario without kinds fails here, before any trial
     options.out.mkdir(parents=True, exist_ok=True)
-    failed: list[dict] = []
-    try:
-        for phase in phases(options):
-            failed = failures(run_phase(phase, options, engine))
-            build_section(options.out, options.alpha)
-            report.build(options.out, alpha=options.alpha)
-            if failed:
-                break
-    except KeyboardInterrupt:
-        print(f"vchain experiment: interrupted; finished trials are kept under {options.out} "
-              f"(run again with --resume)", file=sys.stderr)
-        raise
+    failed = run_phases(phases(options), options, engine, after=lambda: build_section(options.out, options.alpha))
     _say_failures(failed, later=True)
     print(f"report: {options.out / 'report.md'} (section: {options.out / NAME / SECTION_FILE})")
     return 1 if failed else 0
