@@ -277,6 +277,15 @@ def test_a_packaged_scenario_loads_by_its_name_and_a_missing_one_lists_them(tmp_
         load("no-such-world")
 
 
+def test_the_sweeps_chosen_world_loads_by_its_dotted_name():
+    """block-1.85: a name with a dot is still a name (its "suffix" .85 is not a file type); the corridors and the
+    avoidance distance are the sweep's, everything else the paper's."""
+    world = load("block-1.85")
+    assert (world.layout.kind, world.layout.corridor_width, world.layout.end_width) == ("block", 1.85, 1.5)
+    assert world.avoidance.laser_proximity == 1.2
+    assert world.learning == PAPER.learning and world.referee == PAPER.referee and world.beacons != PAPER.beacons
+
+
 # ---------------------------------------------------------------- robot kinds
 def kinds(*tables: dict, robot: dict | None = None) -> dict:
     return {"robot_kinds": list(tables), **({"robot": robot} if robot else {})}

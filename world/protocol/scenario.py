@@ -398,7 +398,7 @@ def scenario_path(name: str | Path) -> Path:
     """A scenario file's path: the path itself, or for a bare name such as "paper" the packaged
     world/scenarios/NAME.toml (when no file of that name is here)."""
     path = Path(name)
-    if path.exists() or path.suffix or len(path.parts) > 1:
+    if path.exists() or path.suffix == ".toml" or len(path.parts) > 1:   # "block-1.85" is a name
         return path
     packaged = PACKAGED / f"{path.name}.toml"
     return packaged if packaged.is_file() else path
