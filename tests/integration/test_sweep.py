@@ -31,11 +31,19 @@ warmup_minutes = 0.2
 """
 
 
-@pytest.fixture
-def spec(tmp_path) -> Path:
-    path = tmp_path / "sweep.toml"
+@pytest.fixture(scope="module")
+def spec(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("spec") / "sweep.toml"
     path.write_text(SPEC)
     return path
+
+
+@pytest.fixture(scope="module")
+def local(spec, tmp_path_factory) -> tuple[Path, str]:
+    """The sweep on the embedded cluster, once for the tests below: its directory and its stdout."""
+    out = tmp_path_factory.mktemp("local") / "out"
+    done = vchain("sweep", spec, "--out", out, "--jobs", "2", timeout=300, check=True)
+    return out, done.stdout
 
 
 def sweep_files(out: Path) -> dict[str, bytes]:
@@ -49,10 +57,9 @@ def sweep_files(out: Path) -> dict[str, bytes]:
     return {name: data.replace(str(out).encode(), b"OUT") for name, data in files.items()}
 
 
-def test_a_sweep_on_the_embedded_cluster_and_on_a_dask_cluster_gives_the_same_files(spec, tmp_path):
-    local = tmp_path / "local"
-    done = vchain("sweep", spec, "--out", local, "--jobs", "2", timeout=300, check=True)
-    assert "report:" in done.stdout
+def test_a_sweep_on_the_embedded_cluster_and_on_a_dask_cluster_gives_the_same_files(spec, local, tmp_path):
+    local, stdout = local
+    assert "report:" in stdout
     rows = list(csv.DictReader((local / "sweep.csv").open()))
     assert [r["layout.corridor_width"] for r in rows] == ["1.7", "2.0"]
     for row in rows:   # each world calibrated (c(1,2) measured) and its 6.1 judged
@@ -77,9 +84,8 @@ def test_a_sweep_on_the_embedded_cluster_and_on_a_dask_cluster_gives_the_same_fi
     assert len(sweep_files(local)) > 10
 
 
-def test_resume_runs_nothing_twice_and_another_spec_is_refused(spec, tmp_path):
-    out = tmp_path / "out"
-    vchain("sweep", spec, "--out", out, "--jobs", "2", timeout=300, check=True)
+def test_resume_runs_nothing_twice_and_another_spec_is_refused(spec, local, tmp_path):
+    out = local[0]   # trial specs name their directory, so a sweep resumes where it ran
     before = {p: p.stat().st_mtime_ns for p in out.rglob("result.json")}
     again = vchain("sweep", spec, "--out", out, "--jobs", "2", "--resume", timeout=300, check=True)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("result.json")} == before
