@@ -27,6 +27,7 @@ checked when the spec is loaded, so a bad value is reported before anything runs
 """
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 import tomllib
@@ -89,7 +90,7 @@ def _text(value: Any) -> str:
 
 def with_changes(table: dict, changes: dict[str, Any]) -> dict:
     """A deep copy of a TOML table with each dotted path set to its value."""
-    out = _copy(table)
+    out = copy.deepcopy(table)
     for path, value in changes.items():
         node = out
         *parents, leaf = path.split(".")
@@ -100,14 +101,6 @@ def with_changes(table: dict, changes: dict[str, Any]) -> dict:
             node = child
         node[leaf] = value
     return out
-
-
-def _copy(value):
-    if isinstance(value, dict):
-        return {k: _copy(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_copy(v) for v in value]
-    return value
 
 
 def _flatten(table: dict, prefix: str = "") -> dict[str, Any]:
