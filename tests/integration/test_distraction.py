@@ -69,8 +69,11 @@ def test_over_zenoh_sigstop_removes_and_sigcont_readmits_exactly_the_scheduled_r
         got = [(t, step) for t, step, rid in changes if rid == robot]
         due = [(t, step) for t, step, rid in wanted if rid == robot]
         assert [step for _, step in got] == [step for _, step in due], (robot, changes)
+        admitted = 0.0   # a leave that comes due while the robot is still rejoining waits for its admission
         for (t, step), (at, _) in zip(got, due):
-            assert at <= t <= at + (LEAVE_LAG_S if step == LEAVE else BACK_LAG_S), (robot, t, step, at)
+            start = max(at, admitted) if step == LEAVE else at
+            assert start <= t <= start + (LEAVE_LAG_S if step == LEAVE else BACK_LAG_S), (robot, t, step, at)
+            admitted = t if step == BACK else admitted
     assert len(changes) == len(wanted)
     memory = [_decisions_go_on(statuses, d.robot_id, d.leave_s, d.back_s) for d in plan if d.back_s < SIM]
     assert all(m is not False for m in memory) and memory.count(True) >= 2, memory
