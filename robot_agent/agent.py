@@ -38,11 +38,10 @@ def make_policy(controller: str, scenario: Scenario, rng: np.random.Generator, c
 
 
 def _lanes(scenario: Scenario, routes) -> dict[int, Lane]:
-    """Beacon id -> the lane of its circuit, from the circuit's first source to its first sink."""
+    """Beacon id -> the lane of its circuit (Scenario.lane)."""
     lanes = {}
     for circuit in range(1, scenario.circuits + 1):
-        source, sink = scenario.targets(circuit, SOURCE)[0], scenario.targets(circuit, SINK)[0]
-        a, b = (source.x, source.y), (sink.x, sink.y)
+        a, b = scenario.lane(circuit)
         lane = Lane(a, b, lane_radius(routes, a, b))
         lanes.update({beacon.id: lane for beacon in scenario.beacons if beacon.circuit == circuit})
     return lanes

@@ -265,6 +265,31 @@ def test_a_bad_layout_names_its_field(layout, field):
     assert field in error_of({"layout": layout})
 
 
+def test_beacons_at_the_ends_sit_beside_each_other_and_each_circuit_keeps_its_corridor_as_its_lane():
+    s = from_dict({"layout": {"kind": "block", "beacons": "ends", "beacon_spacing": 1.5},
+                   "navigation": {"route": "circuit"}})
+    assert [(b.circuit, b.role, b.x, b.y) for b in s.beacons] == [
+        (1, "source", 0.0, 4.75), (1, "sink", 12.0, 4.75), (2, "source", 0.0, 3.25), (2, "sink", 12.0, 3.25)]
+    assert s.lane(1) == ((1.5, 8.0 - 0.85), (10.5, 8.0 - 0.85)) and s.lane(2) == ((1.5, 0.85), (10.5, 0.85))
+    assert from_dict(s.to_dict()) == s
+
+
+def test_in_the_corners_a_circuits_lane_is_the_line_from_its_source_to_its_sink():
+    for s in (PAPER, from_dict({"layout": {"kind": "block", "corridor_width": 1.9}})):
+        for circuit in (1, 2):
+            source, sink = s.targets(circuit, "source")[0], s.targets(circuit, "sink")[0]
+            assert s.lane(circuit) == ((source.x, source.y), (sink.x, sink.y))
+
+
+@pytest.mark.parametrize("table, field", [
+    ({"layout": {"kind": "block", "beacons": "middle"}}, "layout.beacons"),
+    ({"layout": {"kind": "block", "beacons": "ends", "beacon_spacing": 5.0}, "navigation": {"route": "circuit"}},
+     "layout.beacon_spacing"),
+    ({"layout": {"kind": "block", "beacons": "ends"}}, "navigation.route")])
+def test_beacons_at_the_ends_refuse_a_spacing_beyond_the_block_or_the_shortest_route(table, field):
+    assert field in error_of(table)
+
+
 def test_a_packaged_scenario_loads_by_its_name_and_a_missing_one_lists_them(tmp_path, monkeypatch):
     from world.protocol.scenario import packaged_names, scenario_path
 

@@ -47,11 +47,16 @@ class Layout:
     """A parametrised arena. With kind "block" the arena's walls, its beacons and its start poses follow from
     these numbers (whichever of them the scenario does not list itself): a solid block in the middle, one
     corridor per circuit between the block and the outer wall (circuit 1 along the top), the corridors joined at
-    both ends, sources on the west wall and sinks on the east wall at the middle of their corridor. With kind
-    "none" (the default) the walls, beacons and start poses are as listed."""
+    both ends, sources on the west wall and sinks on the east wall. With beacons "corners" each circuit's pair sits
+    at the middle of its corridor; with "ends" the two circuits' pairs sit beside each other at the middle of the
+    end walls, beacon_spacing apart, so that a change of circuit is as long as a leg of the circuit it goes to
+    (this needs navigation.route "circuit", which keeps each circuit to its corridor). With kind "none" (the
+    default) the walls, beacons and start poses are as listed."""
     kind: str = "none"
     corridor_width: float = 1.7   # m, from the outer wall to the block
     end_width: float = 1.5        # m, from the block's ends to the end walls, where the corridors meet
+    beacons: str = "corners"      # "corners" or "ends"
+    beacon_spacing: float = 2.0   # m between circuit 1's and circuit 2's beacon on one end wall ("ends")
 
 
 @dataclass(frozen=True)
@@ -201,6 +206,18 @@ class Scenario:
     def targets(self, circuit: int, role: str) -> list[Beacon]:
         return [b for b in self.beacons if b.circuit == circuit and b.role == role]
 
+    def lane(self, circuit: int) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The line a circuit's robots drive along: from its first source to its first sink, or with the block
+        layout's beacons at the ends the middle of its corridor between the block's ends (so that a robot coming
+        from the other circuit's beacon heads for the corridor's mouth, not along the end wall past this
+        circuit's beacon)."""
+        if self.layout.kind == "block" and self.layout.beacons == "ends" and circuit in (1, 2):
+            w, e = self.layout.corridor_width, self.layout.end_width
+            y = self.arena.height - w / 2 if circuit == 1 else w / 2
+            return (e, y), (self.arena.width - e, y)
+        source, sink = self.targets(circuit, SOURCE)[0], self.targets(circuit, SINK)[0]
+        return (source.x, source.y), (sink.x, sink.y)
+
     def kind_of(self, robot_id: str) -> RobotKind | None:
         """The kind that names robot_id, or None for a robot of the default body."""
         return next((k for k in self.robot_kinds if robot_id in k.ids), None)
@@ -345,6 +362,7 @@ def _kinds_with_defaults(table: dict) -> dict:
 
 
 LAYOUTS = ("none", "block")
+BEACON_PLACES = ("corners", "ends")
 _LAID_OUT = ("arena.walls", "beacons", "start_poses")   # what a layout generates
 
 
@@ -354,8 +372,11 @@ def block_layout(width: float, height: float, layout: Layout) -> dict:
     x0, x1, y0, y1 = e, width - e, w, height - w
     walls = ((x0, y1, x1, y1), (x1, y1, x1, y0), (x1, y0, x0, y0), (x0, y0, x0, y1))
     top, bottom = height - w / 2, w / 2
+    if layout.beacons == "ends":
+        top, bottom = height / 2 + layout.beacon_spacing / 2, height / 2 - layout.beacon_spacing / 2
     beacons = (Beacon(0, 1, SOURCE, 0.0, top), Beacon(1, 1, SINK, width, top),
                Beacon(2, 2, SOURCE, 0.0, bottom), Beacon(3, 2, SINK, width, bottom))
+    top, bottom = height - w / 2, w / 2
     # six in the ends, between the corridors, so that no robot starts nearer to one circuit; then in the corridors
     ends = [Pose(x, height / 2 + dy, math.pi / 2) for dy in (-1.4, 0.0, 1.4) for x in (e / 2, width - e / 2)]
     corridors = [Pose(x * width / 12.0, y, 0.0) for x in (4.0, 6.0, 8.0) for y in (top, bottom)]
@@ -372,6 +393,15 @@ def _apply_layout(scenario: Scenario, table: dict) -> Scenario:
     if not (0 < layout.corridor_width < a.height / 2 and 0 < layout.end_width < a.width / 2):
         raise ScenarioError(f"layout: corridor_width must be in (0, {a.height / 2:g}) and end_width in "
                             f"(0, {a.width / 2:g}), got {layout.corridor_width:g} and {layout.end_width:g}")
+    if layout.beacons not in BEACON_PLACES:
+        raise ScenarioError(f"layout.beacons: must be one of {', '.join(BEACON_PLACES)}, got {layout.beacons!r}")
+    if layout.beacons == "ends":
+        if not 0 < layout.beacon_spacing < a.height - 2 * layout.corridor_width:
+            raise ScenarioError(f"layout.beacon_spacing: must be in (0, {a.height - 2 * layout.corridor_width:g}) "
+                                f"(the block's end), got {layout.beacon_spacing:g}")
+        if scenario.navigation.route != "circuit":
+            raise ScenarioError('layout.beacons = "ends" needs navigation.route = "circuit": by the shortest '
+                                'route a leg could take either corridor, and the circuits would share them')
     made = block_layout(a.width, a.height, layout)
     given = {"arena.walls": "walls" in table.get("arena", {}), "beacons": "beacons" in table,
              "start_poses": "start_poses" in table}
