@@ -32,6 +32,8 @@ from datetime import datetime, UTC
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from tools.experiments import margins
+
 if TYPE_CHECKING:
     from tools.experiments.engine import Engine
 
@@ -52,6 +54,8 @@ class CalibrationOptions:
     scenario: Path | None = None     # scenario TOML; None: the paper's
     out: Path | None = None          # the calibration file to write, unless a trial failed
     resume: bool = False             # keep the trials in trials_dir whose result.json exists
+    margins: bool = False            # also measure the learners' decision margins (tools/experiments/margins.py)
+    margin_repeats: int = 8          # trials per allocation of the margins
 
 
 # ---------------------------------------------------------------- the trials
@@ -231,6 +235,11 @@ def format_report(record: dict) -> str:
                                                           for m in ms))
     lines.append("")
     lines += [v["line"] for v in record["verdicts"]]
+    if record.get("margins") is not None:
+        lines.append("")
+        lines += margins.format_table(record["margins"])
+        lines.append("")
+        lines += [v["line"] for v in record["margin_verdicts"]]
     if record.get("failures"):
         lines.append("")
         lines.append(f"{len(record['failures'])} trial(s) failed; the table is from the others")
@@ -262,7 +271,9 @@ def calibration_file(record: dict) -> dict:
         "values": record["values"],
         "punishment": record["punishment"],
         "interference_basis": record["basis"],
-        "verdicts": {v["check"]: {"pass": v["pass"], "line": v["line"]} for v in record["verdicts"]},
+        "verdicts": {v["check"]: {"pass": v["pass"], "line": v["line"]}
+                     for v in record["verdicts"] + record.get("margin_verdicts", [])},
+        **({"decision_margins": record["margins"]} if record.get("margins") is not None else {}),
         "settings": s,
         "source": f"vchain calibrate: static allocations m:{s['robots']}-m of {s['robots']} robots (m = 1.."
                   f"{s['robots'] - 1}), {s['repeats']} repeat(s), {s['sim_hours']:g} h each, after a "
@@ -284,12 +295,16 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
     from tools.experiments.provenance import code_fingerprint
     from tools.experiments.trials import failures
     from world.protocol.scenario import load
+    from world.protocol.scenario import scenario_path as packaged
 
     trials_dir = options.trials_dir or Path("runs") / f"calibrate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    scenario_path = options.scenario.resolve() if options.scenario is not None else None
+    scenario_path = packaged(options.scenario).resolve() if options.scenario is not None else None   # or a name
     scenario = load(scenario_path)
     specs = build_specs(options.sim_seconds, options.warmup_s, options.repeats, options.seed, trials_dir,
                         scenario_path)
+    if options.margins:
+        specs += margins.build_specs(options.sim_seconds, options.warmup_s, options.margin_repeats, options.seed,
+                                     trials_dir, scenario_path)
     code = code_fingerprint()   # before the trials: the sources they run
     started = time.monotonic()
     try:
@@ -298,7 +313,10 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
         print(f"vchain calibrate: interrupted; finished trials are under {trials_dir}", file=sys.stderr)
         raise
     ok = [r for r in results if "error" not in r]
-    measured = measure(ok, tuple(scenario.referee.circuit_values), scenario.learning.punishment)
+    values, punishment = tuple(scenario.referee.circuit_values), scenario.learning.punishment
+    measured = measure([r for r in ok if r["spec"]["experiment"] == "calibrate"], values, punishment)
+    decision = margins.measure([r for r in ok if r["spec"]["experiment"] == "margins"], values, punishment) \
+        if options.margins else None
     record = {
         **measured,
         "settings": {"robots": ROBOTS, "sim_hours": options.sim_seconds / 3600.0,
@@ -306,10 +324,13 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
                      "seed": options.seed, "jobs": engine.jobs,
                      "scenario": None if scenario_path is None else str(scenario_path),
                      "allocations": [f"{h}:{l}" for h, l in allocations()],
+                     "margin_repeats": options.margin_repeats if options.margins else 0,
                      "command": command_line(), "code": code,
                      "wall_seconds": round(time.monotonic() - started, 1),
                      "finished": datetime.now(UTC).isoformat(timespec="seconds")},
         "verdicts": verdicts(measured),
+        "margins": decision,
+        "margin_verdicts": margins.verdicts(decision) if decision is not None else [],
         "trials_dir": str(trials_dir),
         "failures": [{"trial": f"{f['spec']['group']}/trial {f['spec']['trial']}",
                       "error": (f["error"].strip().splitlines() or ["?"])[-1],

@@ -69,6 +69,7 @@ class TrialSpec:
     source: str | None = None                # the trial whose Q-tables this one starts from (bookkeeping)
     scenario: Path | None = None             # scenario TOML; None: the paper's
     distraction: tuple[float, float, int] | None = None   # (per robot-hour, simulated s, schedule seed)
+    legs: bool = False                       # also record avoidances by kind of leg (tools/experiments/margins.py)
 
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
@@ -103,6 +104,8 @@ class TrialSpec:
             del record["distraction"]
         else:
             record["distraction"] = list(self.distraction)
+        if not self.legs:   # likewise
+            del record["legs"]
         return record
 
     @classmethod
@@ -334,7 +337,30 @@ def build_result(spec: TrialSpec, scenario, events: list, avoidances: dict[str, 
         {r: avoidances_between_decisions(tallies.get(r, []), stable_ns) for r in spec.robot_ids},
         "arrivals_stable": arrivals_stable,
         "occupancy_stable": occupancy(events, start_s=spec.stable_start),
+        **({"legs_stable": leg_avoidances(events, tallies, stable_ns)} if spec.legs and tallies is not None else {}),
     }
+
+
+def leg_avoidances(events: list, tallies: Tallies, start_ns: int) -> dict[str, dict[str, list[int]]]:
+    """Per robot, its legs that ended at or after start_ns by kind, as [legs, avoidances]: "own source" (a leg from
+    an arrival on one circuit to a source of the same), "change source" (to a source of the other), "own sink" and
+    "change sink". A leg's avoidances are the robot's count at the decision that ended it less the count at the
+    decision that began it (its status at each arrival, `tallies`)."""
+    count_at = {rid: dict(tally) for rid, tally in tallies.items()}
+    last: dict[str, tuple[int, int]] = {}   # robot -> (circuit of its last arrival, when)
+    out: dict[str, dict[str, list[int]]] = {}
+    for e in events:
+        if not isinstance(e, wire.ArrivalEvent):
+            continue
+        before, counts = last.get(e.robot_id), count_at.get(e.robot_id, {})
+        last[e.robot_id] = (e.circuit, e.stamp_ns)
+        if before is None or e.stamp_ns < start_ns or e.stamp_ns not in counts or before[1] not in counts:
+            continue
+        kind = f"{'own' if before[0] == e.circuit else 'change'} {'sink' if e.delivery else 'source'}"
+        cell = out.setdefault(e.robot_id, {}).setdefault(kind, [0, 0])
+        cell[0] += 1
+        cell[1] += int(counts[e.stamp_ns] - counts[before[1]])
+    return out
 
 
 def avoidances_between_decisions(tally: list[tuple[int, int]], start_ns: int) -> int:

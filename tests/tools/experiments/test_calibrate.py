@@ -183,7 +183,8 @@ def vchain(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
 def test_a_tiny_real_run_writes_a_calibration_file(tmp_path):
     out, trials = tmp_path / "cal.json", tmp_path / "trials"
     result = vchain("calibrate", "--sim-hours", "0.02", "--warmup-minutes", "0.1", "--repeats", "1", "--jobs", "2",
-                    "--seed", "3", "--json", "--out", str(out), "--trials-dir", str(trials))
+                    "--seed", "3", "--json", "--out", str(out), "--trials-dir", str(trials), "--margins",
+                    "--margin-repeats", "1")
     assert result.returncode == 0, result.stderr[-3000:]
     printed = json.loads(result.stdout)
     assert printed["basis"] == AFTER_WARMUP and printed["failures"] == [] and printed["out"] == str(out)
@@ -205,6 +206,30 @@ def test_a_tiny_real_run_writes_a_calibration_file(tmp_path):
             assert printed["table"][str(n)][str(m)]["c"] == pytest.approx(again[n][m]["c"])
             assert c[n][m] == pytest.approx(again[n][m]["c"])
     assert sum(printed["table"]["1"][str(m)]["deliveries"] for m in range(1, 6)) > 0
+    _check_margins(printed, trials, json.loads(out.read_text()))
+
+
+def _check_margins(printed: dict, trials, written: dict) -> None:
+    """--margins: the dedicated groups keep their Q-tables (alpha 0), their legs add up to what the robots sensed,
+    and the printed margins are the arithmetic on their result.json files."""
+    from tools.experiments import margins
+
+    results = [load_result(d) for d in sorted(trials.glob("margins/dedicated-*/trial-*"))]
+    assert [r["spec"]["group"] for r in results] == ["dedicated-2-3", "dedicated-3-2", "dedicated-3-3",
+                                                     "dedicated-4-2"]
+    for r in results:
+        group = trials / "margins" / r["spec"]["group"]
+        for rid in r["spec"]["robot_ids"]:
+            start = json.loads((group / "qtables-in" / f"{rid}.json").read_text())["q"]
+            assert r["qtables"][rid] == start
+            legs = r["legs_stable"].get(rid, {})
+            assert set(legs) <= {"own source", "change source", "own sink", "change sink"}
+            assert sum(n for n, _ in legs.values()) <= sum(r["arrivals_stable"][rid].values())
+            assert sum(a for _, a in legs.values()) <= r["avoidances_stable"][rid]
+    assert printed["margins"] == json.loads(json.dumps(margins.measure(results, VALUES, P)))
+    assert written["decision_margins"] == printed["margins"]
+    assert {v["check"] for v in printed["margin_verdicts"]} == {"margins 3:3", "margins 4:2", "margins 2:3",
+                                                                "margins 3:2"}
 
 
 @pytest.mark.parametrize("args, fragment", [

@@ -44,6 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "r = 17, 14 and p = 3)")
     parser.add_argument("--trials-dir", type=Path, default=None, metavar="DIR",
                         help="where the trials' files go (default: runs/calibrate-<date>-<time>)")
+    parser.add_argument("--margins", action="store_true",
+                        help="also measure the learners' decision margins: in 3:3, 4:2, 2:3 and 3:2, with Q-tables "
+                             "fixed at each robot's circuit and the scenario's epsilon, what a change of circuit "
+                             "earns against an own leg, and whether the robots move or stay as the paper's claims "
+                             "need (tools/experiments/margins.py)")
+    parser.add_argument("--margin-repeats", type=positive_int, default=8, metavar="K",
+                        help="trials per allocation of --margins (default: %(default)s)")
     parser.add_argument("--resume", action="store_true",
                         help="keep the trials under --trials-dir that finished (after Ctrl-C or a failure)")
 
@@ -78,7 +85,7 @@ def main(args) -> int:
     sim_seconds, warmup_s = _validate(args)
     options = CalibrationOptions(sim_seconds=sim_seconds, warmup_s=warmup_s, repeats=args.repeats, seed=args.seed,
                                  trials_dir=args.trials_dir, scenario=args.scenario, out=args.out,
-                                 resume=args.resume)
+                                 resume=args.resume, margins=args.margins, margin_repeats=args.margin_repeats)
     with Engine(**engine_settings(args)) as engine:
         record = run_calibration(options, engine)
     return print_calibration(record, as_json=args.json, out=args.out)
