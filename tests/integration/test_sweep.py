@@ -24,6 +24,8 @@ seed = 5
 sim_hours = 0.02
 repeats = 1
 warmup_minutes = 0.2
+margins = true
+margin_repeats = 1
 
 [grid]
 "layout.kind" = ["block"]
@@ -67,6 +69,7 @@ def test_a_sweep_on_the_embedded_cluster_and_on_a_dask_cluster_gives_the_same_fi
         assert row["6.1-a verdict"] != ""   # one trial: inconclusive, but judged
         assert row["6.2-a verdict"] == ""
         assert 0 <= float(row["3:3 % (initial)"]) + float(row["4:2 % (initial)"]) <= 100.0
+        assert 0 <= int(row["margins as needed"]) <= 4 and "margin 2:3 low" in row   # the margins' trials ran
     assert (local / "sensitivity.md").read_text().count("| p0") == 4   # a row per world in both tables
     assert (local / "figures" / "claims.png").stat().st_size > 0
 

@@ -103,7 +103,8 @@ def _calibrate(spec: SweepSpec, point: Point, options: SweepOptions, engine: Eng
     record = run_calibration(CalibrationOptions(sim_seconds=c.sim_hours * 3600.0, warmup_s=c.warmup_minutes * 60.0,
                                                 repeats=c.repeats, seed=spec.seed, trials_dir=directory / "calibrate",
                                                 scenario=directory / "scenario.toml",
-                                                out=directory / "calibration.json", resume=options.resume), engine)
+                                                out=directory / "calibration.json", resume=options.resume,
+                                                margins=c.margins, margin_repeats=c.margin_repeats), engine)
     return not record["failures"]
 
 

@@ -82,6 +82,19 @@ def calibration_columns(calibration: dict) -> dict:
     for robots in (6, 5):
         best = best_static(c, robots, high, low)
         out[f"best static {robots}"], out[f"best static {robots} /min"] = best["best"], best["performance"]
+    out.update(margin_columns(calibration))
+    return out
+
+
+def margin_columns(calibration: dict) -> dict:
+    """With --margins: each allocation's best decision margin per circuit (tools/experiments/margins.py) and how
+    many of the four allocations move or stay as the claims need."""
+    margins = calibration.get("decision_margins")
+    if margins is None:
+        return {}
+    out: dict = {f"margin {key} {name}": row[name]["best"] for key, row in margins.items() for name in ("high", "low")}
+    checks = [v for k, v in calibration.get("verdicts", {}).items() if k.startswith("margins ")]
+    out["margins as needed"] = sum(bool(v.get("pass")) for v in checks)
     return out
 
 

@@ -12,6 +12,8 @@ seed = 0
 sim_hours = 1.0
 repeats = 2
 warmup_minutes = 5.0
+margins = false                          # also the learners' decision margins (`vchain calibrate --margins`)
+margin_repeats = 8
 
 [grid]                                   # every combination of these values
 "layout.corridor_width" = [1.7, 1.8, 1.9]
@@ -46,6 +48,8 @@ class Calibration:
     sim_hours: float = 1.0
     repeats: int = 2
     warmup_minutes: float = 5.0
+    margins: bool = False
+    margin_repeats: int = 8
 
 
 @dataclass(frozen=True)
@@ -194,11 +198,16 @@ def _experiments(value) -> tuple[str, ...]:
 
 
 def _calibration(table) -> Calibration:
-    if not isinstance(table, dict) or set(table) - {"sim_hours", "repeats", "warmup_minutes"}:
-        raise InputError("calibration: expected a table of sim_hours, repeats and warmup_minutes")
+    known = {"sim_hours", "repeats", "warmup_minutes", "margins", "margin_repeats"}
+    if not isinstance(table, dict) or set(table) - known:
+        raise InputError(f"calibration: expected a table of {', '.join(sorted(known))}")
+    if not isinstance(table.get("margins", False), bool):
+        raise InputError(f"calibration.margins: expected true or false, got {table['margins']!r}")
     return Calibration(sim_hours=_number(table, "sim_hours", 1.0, float, 1e-6, 100.0, "calibration."),
                        repeats=_number(table, "repeats", 2, int, 1, where="calibration."),
-                       warmup_minutes=_number(table, "warmup_minutes", 5.0, float, 0.0, where="calibration."))
+                       warmup_minutes=_number(table, "warmup_minutes", 5.0, float, 0.0, where="calibration."),
+                       margins=table.get("margins", False),
+                       margin_repeats=_number(table, "margin_repeats", 8, int, 1, where="calibration."))
 
 
 def _string(table: dict, key: str, default: str) -> str:

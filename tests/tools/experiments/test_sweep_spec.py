@@ -56,6 +56,8 @@ def test_a_later_phase_brings_the_phases_it_starts_from(tmp_path):
     ('trials = 0\n[[points]]\n"learning.alpha" = 0.2\n', "trials"),
     ('experiments = ["sideways"]\n[[points]]\n"learning.alpha" = 0.2\n', "experiments"),
     ('name = "x"\n', "no worlds"),
+    ('[calibration]\nmargins = "yes"\n[[points]]\n"learning.alpha" = 0.2\n', "calibration.margins"),
+    ('[calibration]\nmargin_repeats = 0\n[[points]]\n"learning.alpha" = 0.2\n', "calibration.margin_repeats"),
 ])
 def test_a_bad_spec_is_one_error_that_names_what_is_wrong(tmp_path, text, named):
     assert named in error_of(tmp_path, text)
@@ -64,3 +66,9 @@ def test_a_bad_spec_is_one_error_that_names_what_is_wrong(tmp_path, text, named)
 def test_a_bad_point_is_named_before_anything_runs(tmp_path):
     message = error_of(tmp_path, '[[points]]\n"layout.kind" = "block"\n"layout.corridor_width" = 4.5\n')
     assert "p00" in message and "corridor_width" in message
+
+
+def test_the_calibration_may_ask_for_the_decision_margins(tmp_path):
+    spec = spec_of(tmp_path, '[calibration]\nmargins = true\nmargin_repeats = 3\n[[points]]\n"learning.alpha" = 0.2\n')
+    assert (spec.calibration.margins, spec.calibration.margin_repeats) == (True, 3)
+    assert not spec_of(tmp_path, '[[points]]\n"learning.alpha" = 0.2\n').calibration.margins
