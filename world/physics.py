@@ -3,6 +3,12 @@
 pymunk's Python attribute layer costs far more than its C core at this size (six bodies: a space step is well
 under a microsecond of C), so the tick calls the Chipmunk functions that pymunk's own properties call, on the same
 bodies, and reads every pose once per tick: the poses after a step are cached until the next step, add or remove.
+
+A Physics started with a `Journal` keeps every input it is given, so that a fresh one can replay them to the same
+state, bit for bit (world/checkpoint.py). pymunk's own copy and pickle keep the bodies, shapes and the contacts'
+cached impulses but build the collision tree afresh; the tree's shape decides the order in which contacts are found
+and which shape of a pair comes first, so a restored Space steps differently once a body touches two things (in a
+30-robot run, 175 of 999 single steps).
 """
 from __future__ import annotations
 
@@ -33,6 +39,48 @@ def wall_segments(scenario: Scenario) -> list[tuple[float, float, float, float]]
     return border + [tuple(wall) for wall in scenario.arena.walls]   # type: ignore[misc]  # walls are 4-tuples
 
 
+class Journal:
+    """Every input of one Physics since it was made, in order: adds, removals and the velocities of each step.
+
+    Steps with the same robots, dt and substeps are kept together as one float64 array (steps, robots, 2), packed
+    every PACK_STEPS steps: 16 bytes a robot a tick instead of a Python tuple's hundred.
+    """
+    PACK_STEPS = 1024
+
+    def __init__(self, entries: list | None = None):
+        # ("add", robot_id, x, y, theta) | ("remove", robot_id) | ("steps", robot_ids, dt, substeps, array)
+        self.entries: list = list(entries or [])
+        self._run: tuple | None = None        # (robot_ids, dt, substeps) of the steps in _rows
+        self._rows: list[list] = []           # their velocities, one list of (v, w) per step, not yet packed
+
+    def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
+        self.pack()
+        self.entries.append(("add", robot_id, x, y, theta))
+
+    def remove(self, robot_id: str) -> None:
+        self.pack()
+        self.entries.append(("remove", robot_id))
+
+    def step(self, robot_ids: list[str], rows: list, dt: float, substeps: int) -> None:
+        run = self._run
+        if run is None or run[1] != dt or run[2] != substeps or run[0] != tuple(robot_ids):
+            self.pack()
+            self._run = (tuple(robot_ids), dt, substeps)
+        self._rows.append(rows)
+        if len(self._rows) >= self.PACK_STEPS:
+            self.pack()
+
+    def pack(self) -> list:
+        """Move the steps not yet packed into entries; the entries."""
+        if self._rows:
+            ids, dt, substeps = self._run   # type: ignore[misc]  # set with the first row
+            velocities = np.array(self._rows, dtype=np.float64).reshape(len(self._rows), len(ids), 2)
+            self.entries.append(("steps", ids, dt, substeps, velocities))
+            self._rows = []
+        self._run = None
+        return self.entries
+
+
 class Physics:
     """Rigid bodies for every robot; commands are wheel-level (v, w) velocities held over one tick."""
 
@@ -51,6 +99,35 @@ class Physics:
         self._cached_poses: np.ndarray = None   # type: ignore[assignment]  # read only once _cached_ids is set
         self._cached_rows: list[tuple[float, float, float]] = []   # the same poses as Python floats
         self._handles: list = []                      # their bodies' Chipmunk handles (fast path)
+        self.journal: Journal | None = None           # every input from now on, when started
+
+    def start_journal(self) -> Journal:
+        """Keep every input from now on; only a Physics without bodies can be replayed from its journal."""
+        if self.bodies:
+            raise ValueError("a journal must start before the first body is added")
+        self.journal = Journal()
+        return self.journal
+
+    def replay(self, journal: Journal) -> None:
+        """Give a fresh Physics every input of `journal` again (and keep `journal` going): the same state."""
+        if self.bodies or self.journal is not None:
+            raise ValueError("only a fresh Physics replays a journal")
+        for entry in journal.pack():
+            if entry[0] == "add":
+                self.add(*entry[1:])
+            elif entry[0] == "remove":
+                self.remove(entry[1])
+            else:
+                _, ids, dt, substeps, velocities = entry
+                ids = list(ids)
+                for rows in velocities.tolist():
+                    self.step(ids, rows, dt, substeps)
+        self.journal = journal
+
+    def motion(self, robot_id: str) -> tuple[float, float, float, float, float, float]:
+        """x, y, angle, vx, vy and angular velocity of one body, as Python floats."""
+        body = self.bodies[robot_id]
+        return (*body.position, body.angle, *body.velocity, body.angular_velocity)   # type: ignore[return-value]
 
     def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
         body_cfg = self.scenario.body(robot_id)
@@ -61,6 +138,8 @@ class Physics:
         shape = pymunk.Poly.create_box(body, (body_cfg.length, body_cfg.width))
         shape.friction = 0.0
         self.space.add(body, shape)
+        if self.journal is not None:
+            self.journal.add(robot_id, x, y, theta)
         self.bodies[robot_id] = body
         self.limits[robot_id] = (body_cfg.max_speed, body_cfg.max_turn_rate)
         self._cached_ids = None
@@ -70,6 +149,8 @@ class Physics:
         body = self.bodies.pop(robot_id)
         del self.limits[robot_id]
         self.space.remove(body, *body.shapes)
+        if self.journal is not None:
+            self.journal.remove(robot_id)
         self._cached_ids = None
 
     def poses(self, robot_ids: list[str]) -> np.ndarray:
@@ -117,6 +198,8 @@ class Physics:
         """
         limits = [self.limits[r] for r in robot_ids]   # whatever a robot commands, its body caps it
         rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
+        if self.journal is not None:
+            self.journal.step(robot_ids, rows, dt, substeps)
         before = self.pose_rows(robot_ids)   # also makes _handles the bodies' Chipmunk handles in robot_ids order
         cos, sin = math.cos, math.sin
         sub_dt = dt / substeps
