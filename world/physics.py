@@ -127,7 +127,7 @@ class Physics:
     def motion(self, robot_id: str) -> tuple[float, float, float, float, float, float]:
         """x, y, angle, vx, vy and angular velocity of one body, as Python floats."""
         body = self.bodies[robot_id]
-        return (*body.position, body.angle, *body.velocity, body.angular_velocity)   # type: ignore[return-value]
+        return (*body.position, body.angle, *body.velocity, body.angular_velocity)
 
     def add(self, robot_id: str, x: float, y: float, theta: float) -> None:
         body_cfg = self.scenario.body(robot_id)
