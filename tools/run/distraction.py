@@ -89,6 +89,14 @@ class Timetable:
     def pending(self) -> list[tuple[int, str, str]]:
         return self._held + self._steps[self._next:]
 
+    def snapshot(self) -> dict:
+        """How far the timetable has got, for a run's snapshot; the steps themselves come from the plan."""
+        return {"next": self._next, "held": list(self._held)}
+
+    def restore(self, snapshot: dict) -> None:
+        """Carry on from a snapshot of a timetable of the same plan."""
+        self._next, self._held = snapshot["next"], [tuple(step) for step in snapshot["held"]]   # type: ignore[misc]
+
 
 WORKING, STOPPING, AWAY, REJOINING = "working", "stopping", "away", "rejoining"
 

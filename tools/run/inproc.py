@@ -4,6 +4,10 @@ Each agent still receives only its own observation; the order of messages is the
 As in ROS 2's intra-process transport, messages pass as objects and are encoded only for the sink (the recorder).
 The world builds each message exactly as decoding its bytes would (tests/world/test_wire_identity.py checks that),
 so the run is the same as over Zenoh, bit for bit.
+
+A run can be snapshotted at tick boundaries and resumed from a snapshot in another process, bit for bit: the world's
+side is world/checkpoint.py's, each agent's robot_agent/checkpoint.py's; one file holds them all, with the
+distractions' timetable and whatever the caller keeps along.
 """
 from __future__ import annotations
 
@@ -12,12 +16,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from robot_agent.agent import Agent
+from robot_agent.checkpoint import agent_snapshot, restore_agent
 from robot_agent.node import AgentOptions, agent_for, save
 from tools.run.distraction import BACK, Distraction, Timetable
 from world import protocol as wire
+from world.checkpoint import SnapshotError, loop_snapshot, restore_loop, write_snapshot
 from world.loop import FINISHED, LockstepLoop
 from world.protocol.scenario import Scenario, from_dict
 from world.sim import World
+
+INPROC_SNAPSHOT_VERSION = 1
 
 
 @dataclass
@@ -27,40 +35,122 @@ class InprocResult:
     messages: int = 0
 
 
+@dataclass(frozen=True)
+class Checkpoints:
+    """Snapshot the run every `every_s` simulated seconds into `path`, each replacing the last; `keep()` is the
+    caller's own state at that tick (e.g. what its listeners gathered), stored in the snapshot as "kept"."""
+    path: Path
+    every_s: float
+    keep: Callable[[], object] = lambda: None
+
+
 def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int, sim_seconds: float,
                namespace: str = wire.DEFAULT_NAMESPACE, sink: Callable[[str, bytes], None] | None = None,
                on_tick: Callable[[LockstepLoop], None] | None = None,
                on_message: Callable[[str, object], None] | None = None,
-               distractions: tuple[Distraction, ...] = ()) -> InprocResult:
+               distractions: tuple[Distraction, ...] = (), checkpoints: Checkpoints | None = None,
+               resume: dict | None = None) -> InprocResult:
     """Run one lockstep trial. `sink` sees every (key, payload) in publish order, as a recorder would;
     `on_message` sees the same as (key, message), for a caller that would only decode the payload again;
-    `distractions` take robots out and put the same agents back (tools/run/distraction.py)."""
-    loop, parsed = lockstep_world(scenario, seed, sim_seconds, len(agent_options), namespace)
-    keys = loop.keys
-    agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
-    obs_keys = {keys.obs(rid): rid for rid in agents}
-    result = InprocResult(loop, agents)
-    tap = _tap(sink, on_message)
-    timetable = Timetable(distractions) if distractions else None
-    for robot_id in agents:
-        loop.on_join(robot_id)
-    pending = loop.start()
+    `distractions` take robots out and put the same agents back (tools/run/distraction.py).
+
+    With `checkpoints` the run is snapshotted at tick boundaries (after on_tick); `resume`, a snapshot (read_snapshot),
+    runs on from its tick with the same arguments the snapshotted run had: the messages from there on, the agents
+    and the end are those of the run that was never stopped."""
+    run = _Run.resumed(scenario, agent_options, seed, sim_seconds, resume, distractions, namespace) if resume else \
+        _Run.fresh(scenario, agent_options, seed, sim_seconds, distractions, namespace, checkpoints is not None)
+    run.tap = _tap(sink, on_message)
+    every = None if checkpoints is None else max(1, round(checkpoints.every_s / scenario.clock.dt))
+    loop = run.loop
+    pending = run.boundary() if resume else run.start()
     while True:
+        run.deliver(pending)
+        if loop.phase == FINISHED:
+            break
+        if on_tick is not None:
+            on_tick(loop)
+        if every is not None and loop.world.tick % every == 0:
+            write_snapshot(checkpoints.path, run.snapshot(checkpoints.keep()))   # type: ignore[union-attr]
+        pending = run.boundary()
+    for options in agent_options:
+        save(run.agents[options.robot_id], options.save_qtable)
+    return run.result
+
+
+@dataclass
+class _Run:
+    """One in-process run's objects: the loop (and its world), the agents and the distractions' timetable."""
+    loop: LockstepLoop
+    agents: dict[str, Agent]
+    timetable: Timetable | None
+    result: InprocResult
+    tap: Callable[[str, object], None] | None = None
+
+    def __post_init__(self):
+        self.obs_keys = {self.loop.keys.obs(rid): rid for rid in self.agents}   # observation key -> its robot
+
+    @classmethod
+    def fresh(cls, scenario: Scenario, agent_options: list[AgentOptions], seed: int, sim_seconds: float,
+              distractions: tuple[Distraction, ...], namespace: str, journal: bool) -> "_Run":
+        loop, parsed = lockstep_world(scenario, seed, sim_seconds, len(agent_options), namespace)
+        if journal:   # a snapshot needs every input of the physics from the start
+            loop.world.physics.start_journal()
+        agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
+        return cls(loop, agents, Timetable(distractions) if distractions else None, InprocResult(loop, agents))
+
+    @classmethod
+    def resumed(cls, scenario: Scenario, agent_options: list[AgentOptions], seed: int, sim_seconds: float,
+                snapshot: dict, distractions: tuple[Distraction, ...], namespace: str) -> "_Run":
+        loop = restore_loop(scenario, snapshot["loop"])
+        _check_same_run(loop, snapshot, agent_options, seed, sim_seconds, namespace)
+        parsed = agents_scenario(scenario)
+        agents = {o.robot_id: agent_for(o, parsed) for o in agent_options}
+        for robot_id, agent in agents.items():
+            restore_agent(agent, snapshot["agents"][robot_id])
+        timetable = Timetable(distractions) if distractions else None
+        if timetable is not None:
+            timetable.restore(snapshot["timetable"])
+        return cls(loop, agents, timetable, InprocResult(loop, agents, snapshot["messages"]))
+
+    def start(self) -> list:
+        for robot_id in self.agents:
+            self.loop.on_join(robot_id)
+        return self.loop.start()
+
+    def boundary(self) -> list:
+        """Past the tick boundary: the distractions due, then the world's step."""
+        due = _distract(self.loop, self.timetable) if self.timetable is not None else []
+        return due + self.loop.advance()
+
+    def deliver(self, pending: list) -> None:
+        """Each message to the listeners and each observation to its agent, whose answers go to the loop."""
+        keys, tap, result, agents, obs_keys = self.loop.keys, self.tap, self.result, self.agents, self.obs_keys
         for key, msg in pending:
             result.messages += 1
             if tap is not None:
                 tap(key, msg)
             robot_id = obs_keys.get(key)
             if robot_id is not None:
-                _answer(agents[robot_id], msg, keys, loop, tap, result)
-        if loop.phase == FINISHED:
-            break
-        if on_tick is not None:
-            on_tick(loop)
-        pending = (_distract(loop, timetable) if timetable is not None else []) + loop.advance()
-    for options in agent_options:
-        save(agents[options.robot_id], options.save_qtable)
-    return result
+                _answer(agents[robot_id], msg, keys, self.loop, tap, result)
+
+    def snapshot(self, kept: object = None) -> dict:
+        """Everything that decides the rest of the run, at this tick boundary; `kept` is stored along."""
+        return {"version": INPROC_SNAPSHOT_VERSION, "loop": loop_snapshot(self.loop),
+                "agents": {rid: agent_snapshot(agent) for rid, agent in self.agents.items()},
+                "timetable": None if self.timetable is None else self.timetable.snapshot(),
+                "messages": self.result.messages, "kept": kept}
+
+
+def _check_same_run(loop: LockstepLoop, snapshot: dict, agent_options: list[AgentOptions], seed: int,
+                    sim_seconds: float, namespace: str) -> None:
+    """A snapshot resumes only the run it was taken of (its scenario restore_loop checks)."""
+    if snapshot.get("version") != INPROC_SNAPSHOT_VERSION:
+        raise SnapshotError(f"in-process snapshot version {snapshot.get('version')!r}, this code reads "
+                            f"{INPROC_SNAPSHOT_VERSION}")
+    if (loop.world.seed, loop.end_tick, loop.keys.ns) != (seed, _end_tick(loop.world.scenario, sim_seconds), namespace):
+        raise SnapshotError("the snapshot is of a run with another seed, length or namespace")
+    if sorted(snapshot["agents"]) != sorted(o.robot_id for o in agent_options):
+        raise SnapshotError(f"the snapshot is of robots {sorted(snapshot['agents'])}")
 
 
 def _distract(loop: LockstepLoop, timetable: Timetable) -> list:
@@ -84,10 +174,19 @@ def lockstep_world(scenario: Scenario, seed: int, sim_seconds: float, robots: in
     """The world's lockstep loop for one trial, and the scenario as every agent parses it from the world's config
     (parsed once for all of them)."""
     world = World(scenario, seed)
-    loop = LockstepLoop(world, wire.Keys(namespace), max(1, round(sim_seconds / scenario.clock.dt)), robots)
+    loop = LockstepLoop(world, wire.Keys(namespace), _end_tick(scenario, sim_seconds), robots)
+    return loop, agents_scenario(scenario)
+
+
+def _end_tick(scenario: Scenario, sim_seconds: float) -> int:
+    return max(1, round(sim_seconds / scenario.clock.dt))
+
+
+def agents_scenario(scenario: Scenario) -> Scenario:
+    """The scenario as every agent parses it from the world's config."""
     config = wire.decode(wire.encode(wire.WorldConfig(scenario.to_dict(), scenario.referee.circuit_values)),
                          wire.WorldConfig)
-    return loop, from_dict(config.scenario)
+    return from_dict(config.scenario)
 
 
 def _tap(sink, on_message):
