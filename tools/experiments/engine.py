@@ -13,10 +13,12 @@ per trial; then the trial fails).
 
 While an engine is open, SIGINT (even when the shell started us with it ignored, as it does background jobs) and
 SIGTERM raise KeyboardInterrupt: the batch's futures are cancelled and the local cluster is closed, its workers
-killed after STOP_TIMEOUT_S; finished trials' files stay, and `--resume` carries on. The local workers ignore
-SIGINT (a terminal's Ctrl-C reaches them too; this process decides), and each exits at once when this process
-dies, even by SIGKILL (Dask's AsyncProcess watches a pipe from its parent). Trials already running on a remote
-cluster's workers run to their end there; their results are dropped.
+killed after STOP_TIMEOUT_S; finished trials' files stay, and `--resume` carries on, an unfinished in-process trial
+from its last snapshot (checkpoint.pkl in its directory, which a local cluster's workers write; a scheduler's
+workers, which need not see this disk, keep none). The local workers ignore SIGINT (a terminal's Ctrl-C reaches
+them too; this process decides), and each exits at once when this process dies, even by SIGKILL (Dask's
+AsyncProcess watches a pipe from its parent). Trials already running on a remote cluster's workers run to their end
+there; their results are dropped.
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ from pathlib import Path
 from tools.errors import InputError
 from tools.experiments.provenance import sources_sha256
 from tools.experiments.remote import TrialFiles, pack, run_packed, unpack
-from tools.experiments.trials import ERROR_FILE, RESULT_FILE, TrialSpec, failure, finished_result
+from tools.experiments.trials import CHECKPOINT_FILE, ERROR_FILE, RESULT_FILE, TrialSpec, failure, finished_result
 
 CONNECT_TIMEOUT_S = 5.0   # to reach a scheduler; an unreachable one is an InputError after this
 STOP_TIMEOUT_S = 0.5      # a local worker still running a trial when the batch stops is killed after this
@@ -88,20 +90,21 @@ class Engine:
                     bar.set_postfix_str(f"{failed} failed")
 
             if todo:
-                self._run_todo(specs, todo, done)
+                self._run_todo(specs, todo, done, resume)
         return results   # type: ignore[return-value]
 
-    def _run_todo(self, specs: list[TrialSpec], todo: list[int], done) -> None:
+    def _run_todo(self, specs: list[TrialSpec], todo: list[int], done, resume: bool) -> None:
         from distributed import as_completed
 
         client = self.start()
         futures = {}
         for i in todo:
             spec = specs[i]
-            for stale in (RESULT_FILE, ERROR_FILE):   # a trial run again is not done until it is
+            # a trial run again is not done until it is; without --resume it starts from zero
+            for stale in (RESULT_FILE, ERROR_FILE) + (() if resume else (CHECKPOINT_FILE,)):
                 (Path(spec.out_dir) / stale).unlink(missing_ok=True)
             try:
-                task = pack(spec, self._code)
+                task = pack(spec, self._code, self._checkpoint(spec))
             except Exception:
                 done(i, failure(spec, traceback.format_exc()))
                 continue
@@ -113,6 +116,10 @@ class Engine:
         except BaseException:   # Ctrl-C or SIGTERM: nothing more starts; __exit__ stops what runs
             client.cancel(list(futures), force=True)
             raise
+
+    def _checkpoint(self, spec: TrialSpec) -> Path | None:
+        """Where the trial keeps its snapshots: its own directory, which only a local cluster's workers see."""
+        return Path(spec.out_dir) / CHECKPOINT_FILE if self.scheduler is None else None
 
     # ------------------------------------------------------------ the cluster
     def start(self):

@@ -20,6 +20,8 @@ class PackedTrial:
     scenario: str | None               # the scenario file's TOML text; None: the paper's
     qtables: dict[str, bytes] | None   # "<id>.json" -> the bytes of each robot's input Q-table; None: random tables
     code: str                          # the client's provenance.sources_sha256(): a worker with other code refuses
+    checkpoint: str | None = None      # where the trial keeps its snapshots when the worker shares the client's disk
+                                       # (a local cluster): the client's out_dir/checkpoint.pkl; None: no snapshots
 
 
 @dataclass(frozen=True)
@@ -31,8 +33,9 @@ class TrialFiles:
 
 
 # ---------------------------------------------------------------- on the client
-def pack(spec: TrialSpec, code: str) -> PackedTrial:
-    """The spec with its input files' contents; a missing input is an InputError naming the client's path."""
+def pack(spec: TrialSpec, code: str, checkpoint: Path | None = None) -> PackedTrial:
+    """The spec with its input files' contents; a missing input is an InputError naming the client's path.
+    `checkpoint`: the trial's snapshots go there (only for a worker that sees the client's disk)."""
     scenario = None
     if spec.scenario is not None:
         try:
@@ -47,7 +50,7 @@ def pack(spec: TrialSpec, code: str) -> PackedTrial:
             if not path.is_file():
                 raise InputError(f"{path}: no such Q-table file")
             qtables[path.name] = path.read_bytes()
-    return PackedTrial(spec, scenario, qtables, code)
+    return PackedTrial(spec, scenario, qtables, code, None if checkpoint is None else str(Path(checkpoint).resolve()))
 
 
 def unpack(spec: TrialSpec, files: TrialFiles) -> dict:
@@ -84,7 +87,10 @@ def run_packed(task: PackedTrial) -> TrialFiles:
     with tempfile.TemporaryDirectory(prefix="vchain-trial-", dir=_scratch_root()) as tmp:
         try:
             local = place(task, Path(tmp))
-            run_trial(local, record_as=task.spec)
+            if task.checkpoint is None:   # snapshots in the scratch directory would go with it
+                run_trial(local, record_as=task.spec, checkpoint_every_s=None)
+            else:
+                run_trial(local, record_as=task.spec, checkpoint=Path(task.checkpoint))
         except Exception:
             return TrialFiles({}, {}, error=traceback.format_exc())
         qtables_out = _read_tree(local.qtables_out) if local.qtables_out is not None else {}

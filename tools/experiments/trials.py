@@ -12,6 +12,9 @@ in-process transport, or as real processes over Zenoh through `vchain run`) and 
 - `qtables/`      each learning robot's final Q-table (`<id>.json`, the project's Q-table format).
 - `events.msgpack.gz`  the world's event payloads in publish order, for re-analysis.
 - `error.txt`     the traceback, if the trial raised (and then no result.json).
+- `checkpoint.pkl` while an in-process trial runs: its snapshot every CHECKPOINT_EVERY_S simulated seconds (with the
+                  events and tallies gathered so far). A trial run again without its result.json goes on from there,
+                  to the same result.json and events, byte for byte; the file goes once the result is written.
 
 Batches of trials go through the engine (tools/experiments/engine.py), which runs each trial on a Dask worker
 in a scratch directory (tools/experiments/remote.py) and writes its files back here.
@@ -38,6 +41,8 @@ RESULT_FILE = "result.json"
 ERROR_FILE = "error.txt"
 TIMING_FILE = "timing.json"
 EVENTS_FILE = "events.msgpack.gz"
+CHECKPOINT_FILE = "checkpoint.pkl"
+CHECKPOINT_EVERY_S = 600.0   # simulated s; a snapshot of six robots costs milliseconds, an hour of them seconds
 RESULT_VERSION = 1
 CONTROLLERS = ("vc", "random", "static")
 TRANSPORTS = ("inproc", "zenoh")
@@ -129,13 +134,17 @@ def trial_seed(base_seed: int, experiment: str, trial: int) -> int:
 
 
 # ---------------------------------------------------------------- one trial
-def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None) -> dict:
+def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None, checkpoint: Path | None = None,
+              checkpoint_every_s: float | None = CHECKPOINT_EVERY_S) -> dict:
     """Run one trial, write its files (see the module docstring) and return the result record.
 
     `record_as` is the spec result.json records instead of `spec`: the client's, with its paths, when a worker runs
-    the trial in a scratch directory with the same inputs.
+    the trial in a scratch directory with the same inputs. An in-process trial snapshots itself every
+    `checkpoint_every_s` simulated seconds (None: never) into `checkpoint` (default: out_dir/checkpoint.pkl), and
+    goes on from a snapshot found there that is of this spec and this code.
     """
     out = Path(spec.out_dir)
+    checkpoint = Path(checkpoint) if checkpoint is not None else out / CHECKPOINT_FILE
     out.mkdir(parents=True, exist_ok=True)
     for stale in (RESULT_FILE, ERROR_FILE):
         (out / stale).unlink(missing_ok=True)
@@ -144,7 +153,8 @@ def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None) -> dict:
     started = time.monotonic()
     scenario = _scenario(spec)
     if spec.transport == "inproc":
-        payloads, avoidances, tallies = _run_inproc(spec, scenario)
+        plan = _CheckpointPlan(checkpoint, checkpoint_every_s, _trial_identity(record_as or spec, scenario))
+        payloads, avoidances, tallies = _run_inproc(spec, scenario, plan)
     else:
         payloads, avoidances, tallies = _run_zenoh(spec)
     events = [wire.decode(p) for p in payloads]
@@ -155,6 +165,7 @@ def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None) -> dict:
         f.write(msgpack.packb(payloads, use_bin_type=True))
     _write_json(out / TIMING_FILE, {"wall_seconds": time.monotonic() - started, "transport": spec.transport})
     _write_json(out / RESULT_FILE, result)
+    checkpoint.unlink(missing_ok=True)
     return result
 
 
@@ -181,12 +192,47 @@ def _agent_options(spec: TrialSpec) -> list:
 Tallies = dict[str, list[tuple[int, int]]]   # robot -> (stamp_ns, avoidances so far) at each of its decisions
 
 
-def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int], Tallies]:
-    from tools.run.inproc import run_inproc
+@dataclass(frozen=True)
+class _CheckpointPlan:
+    path: Path
+    every_s: float | None   # None: no snapshots (one found at path is still resumed)
+    identity: dict          # what a snapshot must have been taken of to be resumed
+
+
+def _trial_identity(spec: TrialSpec, scenario) -> dict:
+    """The spec (without its paths), the scenario's contents and the trial sources' hash."""
+    from tools.experiments.provenance import own_sources_sha256
+
+    return {"spec": _comparable(json.loads(json.dumps(spec.to_json()))), "scenario": scenario.to_dict(),
+            "code": own_sources_sha256()}
+
+
+def _resumable(plan: _CheckpointPlan) -> dict | None:
+    """The snapshot at plan.path if there is one of this trial; else None (the trial starts from zero)."""
+    from world.checkpoint import SnapshotError, read_snapshot
+
+    if not plan.path.is_file():
+        return None
+    try:
+        snapshot = read_snapshot(plan.path)
+    except SnapshotError:
+        return None
+    kept = snapshot.get("kept")
+    return snapshot if isinstance(kept, dict) and kept.get("trial") == plan.identity else None
+
+
+def _run_inproc(spec: TrialSpec, scenario, plan: _CheckpointPlan) -> tuple[list[bytes], dict[str, int], Tallies]:
+    from tools.run.inproc import Checkpoints, run_inproc
 
     prefix = f"{wire.DEFAULT_NAMESPACE}/world/event/"
-    payloads: list[bytes] = []
-    tallies: Tallies = {}
+    resume = _resumable(plan)
+    payloads: list[bytes] = resume["kept"]["payloads"] if resume else []
+    tallies: Tallies = resume["kept"]["tallies"] if resume else {}
+    checkpoints = None
+    if plan.every_s is not None:
+        plan.path.parent.mkdir(parents=True, exist_ok=True)
+        checkpoints = Checkpoints(plan.path, plan.every_s,
+                                  keep=lambda: {"trial": plan.identity, "payloads": payloads, "tallies": tallies})
 
     def on_message(key: str, msg) -> None:
         if key.startswith(prefix):
@@ -195,7 +241,7 @@ def _run_inproc(spec: TrialSpec, scenario) -> tuple[list[bytes], dict[str, int],
             tallies.setdefault(msg.robot_id, []).append((msg.stamp_ns, msg.avoidances))
 
     result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, on_message=on_message,
-                        distractions=distractions_of(spec))
+                        distractions=distractions_of(spec), checkpoints=checkpoints, resume=resume)
     avoidances = {rid: int(agent.tally.avoidances) for rid, agent in result.agents.items()}
     return payloads, avoidances, tallies
 
