@@ -13,6 +13,7 @@ and which shape of a pair comes first, so a restored Space steps differently onc
 from __future__ import annotations
 
 import math
+from itertools import chain
 
 import numpy as np
 import pymunk
@@ -74,7 +75,9 @@ class Journal:
         """Move the steps not yet packed into entries; the entries."""
         if self._rows:
             ids, dt, substeps = self._run   # type: ignore[misc]  # set with the first row
-            velocities = np.array(self._rows, dtype=np.float64).reshape(len(self._rows), len(ids), 2)
+            flat = chain.from_iterable(chain.from_iterable(self._rows))   # a third of np.array's time on tuples
+            count = len(self._rows) * len(ids) * 2
+            velocities = np.fromiter(flat, np.float64, count).reshape(len(self._rows), len(ids), 2)
             self.entries.append(("steps", ids, dt, substeps, velocities))
             self._rows = []
         self._run = None

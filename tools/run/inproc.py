@@ -69,7 +69,7 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
             break
         if on_tick is not None:
             on_tick(loop)
-        if every is not None and loop.world.tick % every == 0:
+        if every is not None and loop.world.tick % every == 0 and loop.world.tick:   # none at the start
             write_snapshot(checkpoints.path, run.snapshot(checkpoints.keep()))   # type: ignore[union-attr]
         pending = run.boundary()
     for options in agent_options:
