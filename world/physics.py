@@ -63,6 +63,7 @@ class Journal:
         self.entries.append(("remove", robot_id))
 
     def step(self, robot_ids: list[str], rows: list, dt: float, substeps: int) -> None:
+        """One step's (v, w) rows, kept as they are: World.step hands over a new list every tick."""
         run = self._run
         if run is None or run[1] != dt or run[2] != substeps or run[0] != tuple(robot_ids):
             self.pack()
