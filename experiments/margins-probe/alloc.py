@@ -60,6 +60,19 @@ def measure(base, over, h, l, seeds, sim, pool):
     return out
 
 
+def overrides(pairs) -> dict:
+    """["path=value", ...] -> {path: value}, numbers as floats."""
+    out = {}
+    for pair in pairs:
+        k, v = pair.split("=")
+        try:
+            v = float(v)
+        except ValueError:
+            pass
+        out[k] = v
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--base", default="world/scenarios/block-1.85.toml")
@@ -68,14 +81,7 @@ if __name__ == "__main__":
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--sim", type=float, default=3600)
     a = ap.parse_args()
-    over = {}
-    for s in a.set:
-        k, v = s.split("=")
-        try:
-            v = float(v)
-        except ValueError:
-            pass
-        over[k] = v
+    over = overrides(a.set)
     with Pool(2) as pool:
         for al in a.allocs.split(","):
             h, l = map(int, al.split(":"))

@@ -6,22 +6,15 @@ from collections import Counter
 
 sys.path.insert(0, "experiments/margins-probe")
 from probe import scenario_from
-from alloc import tables
+from alloc import overrides, tables
 from robot_agent import agent as agent_mod
 from robot_agent.node import AgentOptions
 from tools.run.inproc import run_inproc
 from pathlib import Path
 
 base = "world/scenarios/block-1.85.toml"
-over = {"learning.alpha": 0.0}
+over = {"learning.alpha": 0.0, **overrides(sys.argv[2:])}
 h, l = map(int, sys.argv[1].split(":"))
-for kv in sys.argv[2:]:
-    k, v = kv.split("=")
-    try:
-        v = float(v)
-    except ValueError:
-        pass
-    over[k] = v
 scn = scenario_from(base, over)
 d = tempfile.mkdtemp()
 robots, home = tables(scn, h, l, d)
