@@ -20,11 +20,13 @@ run: $(STAMP)
 
 # Lint (ruff), the import contracts (lint-imports, pyproject.toml) and the type check (mypy over world/ and
 # robot_agent/), then the tests. mypy takes about ten seconds, so it runs beside pytest and speaks only if it fails.
+# pytest runs on two worker processes (pytest-xdist), one per core of the 2-core machines: most of the suite's time is
+# real processes waiting on each other. Every integration test has its own ports and namespace, so they can overlap.
 test: $(STAMP)
 	$(BIN)/ruff check --quiet .
 	$(BIN)/lint-imports --no-logo --no-cache
 	@$(BIN)/mypy > .mypy.log 2>&1 & mypy=$$!; \
-	$(BIN)/python -m pytest -q; status=$$?; \
+	$(BIN)/python -m pytest -q -n 2; status=$$?; \
 	if ! wait $$mypy; then cat .mypy.log; status=1; fi; rm -f .mypy.log; exit $$status
 
 bench: $(STAMP)
