@@ -371,12 +371,11 @@ def block_layout(width: float, height: float, layout: Layout) -> dict:
     w, e = layout.corridor_width, layout.end_width
     x0, x1, y0, y1 = e, width - e, w, height - w
     walls = ((x0, y1, x1, y1), (x1, y1, x1, y0), (x1, y0, x0, y0), (x0, y0, x0, y1))
-    top, bottom = height - w / 2, w / 2
-    if layout.beacons == "ends":
-        top, bottom = height / 2 + layout.beacon_spacing / 2, height / 2 - layout.beacon_spacing / 2
-    beacons = (Beacon(0, 1, SOURCE, 0.0, top), Beacon(1, 1, SINK, width, top),
-               Beacon(2, 2, SOURCE, 0.0, bottom), Beacon(3, 2, SINK, width, bottom))
-    top, bottom = height - w / 2, w / 2
+    top, bottom = height - w / 2, w / 2   # the corridors' middles
+    high, low = (height / 2 + layout.beacon_spacing / 2, height / 2 - layout.beacon_spacing / 2) \
+        if layout.beacons == "ends" else (top, bottom)   # circuit 1's beacons, circuit 2's
+    beacons = (Beacon(0, 1, SOURCE, 0.0, high), Beacon(1, 1, SINK, width, high),
+               Beacon(2, 2, SOURCE, 0.0, low), Beacon(3, 2, SINK, width, low))
     # six in the ends, between the corridors, so that no robot starts nearer to one circuit; then in the corridors
     ends = [Pose(x, height / 2 + dy, math.pi / 2) for dy in (-1.4, 0.0, 1.4) for x in (e / 2, width - e / 2)]
     corridors = [Pose(x * width / 12.0, y, 0.0) for x in (4.0, 6.0, 8.0) for y in (top, bottom)]

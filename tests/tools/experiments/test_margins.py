@@ -3,6 +3,7 @@ verdicts on hand-made trial results, and the trials' inputs (a fixed scenario, d
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -79,5 +80,4 @@ def test_the_trials_fix_alpha_at_zero_and_start_each_robot_greedy_for_its_circui
                 for r in four_two.robot_ids]
     assert policies == ["1->1"] * 4 + ["2->2"] * 2
     assert len({s.seed for s in specs}) == len(specs)
-    assert "legs" in specs[0].to_json() and "legs" not in json.dumps(
-        type(specs[0])(**{**vars(specs[0]), "legs": False}).to_json())
+    assert "legs" in specs[0].to_json() and "legs" not in json.dumps(replace(specs[0], legs=False).to_json())
