@@ -105,15 +105,15 @@ def _run(options: AgentOptions, stop: threading.Event) -> int:
         # With history: Zenoh reports the loss of a router-held token (the world killed) only to a subscriber
         # that has seen the token; without it an agent never learnt that the world went away.
         session.liveliness().declare_subscriber(keys.alive_world, server.on_world_liveliness, history=True)
-        # Subscribers first, token last: the world gives us a body only once we can hear it.
-        presence = Presence(session, keys.alive_robot(options.robot_id))
-        presence.show()
-        rejoin = Rejoin(server, presence, session, keys, options, config.scenario)
+        # Subscribers first, token last: the world gives us a body only once we can hear it. The token stays
+        # declared for the agent's life; Zenoh re-declares it to a world it reconnects to.
+        token = session.liveliness().declare_token(keys.alive_robot(options.robot_id))
+        rejoin = Rejoin(server, session, keys, options, config.scenario)
         try:
             return wait_for_the_end(server, options, stop, rejoin)
         finally:
             server.close()
-            presence.hide()
+            token.undeclare()
             report_published(options.robot_id, {keys.cmd(options.robot_id): cmd_pub.count,
                                                 keys.status(options.robot_id): status_pub.count})
 
@@ -156,12 +156,32 @@ class ObservationServer:
         self.bad = 0
         self.closed = False
         self.last_save = time.monotonic()
+        self.map_known = True
+        self.held: bytes | None = None   # the latest observation while the map is in doubt
 
     def on_observation(self, sample) -> None:
         payload = sample.payload.to_bytes()
         with self.lock:
-            if not self.closed:
+            if self.closed:
+                return
+            if self.map_known:
                 self.answer(payload)
+            else:
+                self.held = payload
+
+    def doubt_map(self) -> None:
+        """Hold observations unanswered until trust_map(): the world that sends them may be another one."""
+        with self.lock:
+            self.map_known = False
+
+    def trust_map(self, agent: Agent) -> None:
+        """Answer with `agent` from now on, starting with the observation held while in doubt (a lockstep world
+        waits for that answer)."""
+        with self.lock:
+            self.agent, self.map_known = agent, True
+            held, self.held = self.held, None
+            if held is not None and not self.closed:
+                self.answer(held)
 
     def answer(self, payload: bytes) -> None:
         agent = self.agent
@@ -185,10 +205,6 @@ class ObservationServer:
     def on_world_liveliness(self, sample) -> None:
         self.ends.put(WORLD_LOST if sample.kind == zenoh.SampleKind.DELETE else WORLD_BACK)
 
-    def replace_agent(self, agent: Agent) -> None:
-        with self.lock:
-            self.agent = agent
-
     def close(self) -> None:
         """No more answers; the Q-table as the last one left it is saved."""
         with self.lock:
@@ -196,35 +212,24 @@ class ObservationServer:
             save(self.agent, self.options.save_qtable)
 
 
-class Presence:
-    """The robot's liveliness token, which is what makes a world give it a body. It is withdrawn while there is
-    no world, so that a world that comes back (Zenoh reconnects by itself) admits the robot only once the agent
-    has that world's map."""
-
-    def __init__(self, session, key: str):
-        self.session, self.key, self.token = session, key, None
-
-    def show(self) -> None:
-        if self.token is None:
-            self.token = self.session.liveliness().declare_token(self.key)
-
-    def hide(self) -> None:
-        if self.token is not None:
-            self.token.undeclare()
-            self.token = None
-
-
 class Rejoin:
-    """What the agent does when a world appears after the loss of the last one: read its config, carry on (on
-    the new map, if it is another scenario with the same tasks, keeping what was learnt), and show itself."""
+    """What the agent does when a world appears after the loss of the last one: read its config and carry on (on
+    the new map, if it is another scenario with the same tasks, keeping what was learnt).
 
-    def __init__(self, server: ObservationServer, presence: Presence, session, keys: wire.Keys,
-                 options: AgentOptions, scenario: dict):
-        self.server, self.presence, self.session, self.keys = server, presence, session, keys
+    The loss is not always the world's: an agent that was stopped (SIGSTOP) and continued finds its own session's
+    lease gone, sees the world's token go and come back within milliseconds, and Zenoh has by then re-declared the
+    robot's token to the same world. So the token is never withdrawn here (withdrawing it made such a world remove
+    and re-admit the robot at once); instead observations are held unanswered from the loss until the config is
+    read, so that no world is answered on another's map.
+    """
+
+    def __init__(self, server: ObservationServer, session, keys: wire.Keys, options: AgentOptions,
+                 scenario: dict):
+        self.server, self.session, self.keys = server, session, keys
         self.options, self.scenario = options, scenario
 
     def lost(self) -> None:
-        self.presence.hide()
+        self.server.doubt_map()
 
     def back(self) -> int | None:
         """None when the robot rejoined; an exit status when it cannot."""
@@ -239,10 +244,10 @@ class Rejoin:
             if actions_of(scenario) != agent.actions:
                 log.error("%s: the new world's tasks differ from those this agent learnt; exiting", agent.robot_id)
                 return 4
-            self.server.replace_agent(on_new_map(agent, scenario))
+            agent = on_new_map(agent, scenario)
             self.scenario = config.scenario
             log.warning("%s: the new world runs another scenario; carrying on with its map", agent.robot_id)
-        self.presence.show()
+        self.server.trust_map(agent)
         log.warning("%s: a world is back; rejoining", agent.robot_id)
         return None
 
