@@ -23,7 +23,6 @@ class AgentSnapshotError(ValueError):
 
 def agent_snapshot(agent: Agent) -> dict:
     policy = agent.policy
-    route = agent.route
     rng = getattr(policy, "rng", None)   # the static policy draws nothing
     return {
         "version": AGENT_SNAPSHOT_VERSION,
@@ -36,8 +35,7 @@ def agent_snapshot(agent: Agent) -> dict:
         "motor": asdict(agent.motor),
         "action": None if agent.action is None else agent.action.index,
         "state": agent.state,
-        "route": {"target": route.target, "corners": list(route.corners), "lane_target": route._lane_target,
-                  "entry": route._entry},
+        "route": agent.route.snapshot(),
     }
 
 
@@ -54,9 +52,7 @@ def restore_agent(agent: Agent, snapshot: dict) -> None:
     agent.motor = MotorState(**snapshot["motor"])
     agent.action = None if snapshot["action"] is None else agent.actions[snapshot["action"]]
     agent.state = snapshot["state"]
-    route = snapshot["route"]
-    agent.route.target, agent.route.corners = route["target"], list(route["corners"])
-    agent.route._lane_target, agent.route._entry = route["lane_target"], route["entry"]
+    agent.route.restore(snapshot["route"])
 
 
 def _check(agent: Agent, snapshot: dict) -> None:

@@ -188,6 +188,15 @@ class Route:
         self._lane_target: Point | None = None
         self._entry: Point | None = None     # the lane end headed for until the robot is on the lane
 
+    def snapshot(self) -> dict:
+        """What decides the way on from here (the route map's plans are a cache, rebuilt from the map)."""
+        return {"target": self.target, "corners": list(self.corners), "lane_target": self._lane_target,
+                "entry": self._entry}
+
+    def restore(self, snapshot: dict) -> None:
+        self.target, self.corners = snapshot["target"], list(snapshot["corners"])
+        self._lane_target, self._entry = snapshot["lane_target"], snapshot["entry"]
+
     def waypoint(self, pose, target: Point, lane: Lane | None = None) -> Point:
         """Where target-location approach heads (see the class docstring)."""
         if lane is not None:
