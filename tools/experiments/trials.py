@@ -495,8 +495,13 @@ _PATH_FIELDS = ("out_dir", "qtables_in", "qtables_out", "source")
 
 
 def _comparable(record: dict) -> dict:
-    """A stored spec without its paths, so that a moved or differently spelt --out still resumes."""
-    return {k: v for k, v in record.items() if k not in _PATH_FIELDS}
+    """A stored spec without its paths, so that a moved or differently spelt --out still resumes; a packaged
+    scenario by its name, so that trials run in another checkout (a worktree, a fresh clone) resume too."""
+    comparable = {k: v for k, v in record.items() if k not in _PATH_FIELDS}
+    scenario = comparable.get("scenario")
+    if scenario is not None and Path(scenario).parent.parts[-2:] == ("world", "scenarios"):
+        comparable["scenario"] = f"packaged:{Path(scenario).name}"
+    return comparable
 
 
 def failures(results: list[dict]) -> list[dict]:

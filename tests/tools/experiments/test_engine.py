@@ -90,3 +90,17 @@ def test_an_unreachable_scheduler_is_an_input_error_within_seconds():
         with Engine(scheduler=address):
             pass
     assert time.monotonic() - started < CONNECT_TIMEOUT_S + 5
+
+
+def test_a_trial_finished_in_another_checkout_resumes_with_the_same_packaged_scenario_only():
+    from tools.experiments.trials import finished_result, load_result
+    from world.protocol.scenario import scenario_path
+
+    committed = Path(__file__).parents[3] / "experiments" / "block-ends" / "initial" / "vc" / "trial-000"
+    stored = TrialSpec.from_json(load_result(committed)["spec"])
+    assert "/world/scenarios/" in str(stored.scenario) and stored.scenario != scenario_path("block-ends").resolve()
+    here = replace(stored, out_dir=committed, scenario=scenario_path("block-ends").resolve())
+    assert finished_result(here)["spec"]["seed"] == stored.seed
+    for other in (scenario_path("block-1.85").resolve(), committed / "block-ends.toml"):
+        with pytest.raises(ResumeMismatch):
+            finished_result(replace(here, scenario=other))
