@@ -15,8 +15,10 @@ import numpy as np
 import zenoh
 
 from robot_agent.agent import Agent, actions_of, make_policy
+from robot_agent.checkpoint import AgentSnapshotError, agent_snapshot, restore_agent
 from robot_agent.policies import load_qtable, save_qtable
 from world import protocol as wire
+from world.protocol import checkpoints
 from world.protocol.scenario import Scenario, from_dict
 from world.protocol.session import open_session, session_config
 
@@ -40,6 +42,9 @@ class AgentOptions:
     exit_on_world_loss: bool = False
     save_every_seconds: float = _SAVE_EVERY_SECONDS
     zenoh_config: Path | None = None    # --zenoh-config: the base of the session's Zenoh config (e.g. a login)
+    checkpoint_every_s: float = 0.0     # the world's interval (its lockstep ticks); 0: none
+    checkpoint_dir: Path | None = None  # the run's checkpoint directory: this robot's files, and the rollback's
+    resume: bool = False                # start from this robot's file of the tick the world resumes from
 
 
 def agent_seed(seed: int, robot_id: str) -> np.random.SeedSequence:
@@ -158,6 +163,9 @@ class ObservationServer:
         self.last_save = time.monotonic()
         self.map_known = True
         self.held: bytes | None = None   # the latest observation while the map is in doubt
+        self.last_tick: int | None = None   # of the last observation answered
+        self.checkpoint_every = (round(options.checkpoint_every_s / agent.scenario.clock.dt)
+                                 if options.checkpoint_every_s > 0 and options.checkpoint_dir is not None else 0)
 
     def on_observation(self, sample) -> None:
         payload = sample.payload.to_bytes()
@@ -167,7 +175,19 @@ class ObservationServer:
             if self.map_known:
                 self.answer(payload)
             else:
-                self.held = payload
+                self.hold(payload)
+
+    def hold(self, payload: bytes) -> None:
+        """Keep the latest observation for trust_map(); but a final one ends the run at once (a world that has
+        finished drops its token, which may reach the agent before the final observation does)."""
+        try:
+            final = wire.decode(payload, wire.Observation).final
+        except wire.ProtocolError:
+            final = False   # answer() counts it
+        if final:
+            self.ends.put(0)
+        else:
+            self.held = payload
 
     def doubt_map(self) -> None:
         """Hold observations unanswered until trust_map(): the world that sends them may be another one."""
@@ -194,13 +214,47 @@ class ObservationServer:
         if obs.final:
             self.ends.put(0)
             return
+        if self.goes_back(obs.tick):
+            agent = self.roll_back(obs.tick - 1)
+            if agent is None:
+                return
         command, status = agent.step(obs)
+        if self.checkpoint_every and obs.tick and obs.tick % self.checkpoint_every == 0:   # before the world has it
+            checkpoints.write(self.options.checkpoint_dir, agent.robot_id, obs.tick, agent_snapshot(agent))
+        self.last_tick = obs.tick
         self.cmd_pub.put(wire.encode(command))
         if status is not None:
             self.status_pub.put(wire.encode(status))
         if time.monotonic() - self.last_save > self.options.save_every_seconds:
             save(agent, self.options.save_qtable)
             self.last_save = time.monotonic()
+
+    def goes_back(self, tick: int) -> bool:
+        """A world resumed from a checkpoint: the first observation of a --resume agent, or one that is not
+        later than the last one answered."""
+        if self.options.checkpoint_dir is None:
+            return False
+        return self.options.resume if self.last_tick is None else tick <= self.last_tick
+
+    def roll_back(self, tick: int) -> Agent | None:
+        """This robot as its checkpoint of `tick` left it, as a fresh agent; None (and the exit status 5 for a
+        --resume agent) if there is no such file."""
+        robot_id, path = self.agent.robot_id, checkpoints.file_of(self.options.checkpoint_dir, self.agent.robot_id,
+                                                                   tick)
+        try:
+            snapshot = checkpoints.read(path)
+            agent = agent_for(self.options, self.agent.scenario)
+            restore_agent(agent, snapshot)
+        except (checkpoints.CheckpointError, AgentSnapshotError) as exc:
+            if self.last_tick is None:
+                log.error("%s: cannot resume at tick %d: %s", robot_id, tick, exc)
+                self.ends.put(5)
+                return None
+            log.warning("%s: the world went back to tick %d but %s; carrying on", robot_id, tick, exc)
+            return self.agent
+        log.warning("%s: %s at tick %d", robot_id, "resumed" if self.last_tick is None else "rolled back", tick)
+        self.agent = agent
+        return agent
 
     def on_world_liveliness(self, sample) -> None:
         self.ends.put(WORLD_LOST if sample.kind == zenoh.SampleKind.DELETE else WORLD_BACK)

@@ -17,14 +17,13 @@ written: unpickling runs code.
 """
 from __future__ import annotations
 
-import os
-import pickle
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from world import protocol as wire
+from world.protocol import checkpoints
 from world.loop import LockstepLoop
 from world.physics import Journal
 from world.protocol.scenario import Scenario
@@ -149,22 +148,12 @@ def restore_loop(scenario: Scenario, snapshot: dict) -> LockstepLoop:
 # ---------------------------------------------------------------- files
 def write_snapshot(path: Path, snapshot: dict) -> None:
     """One file, replaced atomically: a kill mid-write leaves the last snapshot whole."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        pickle.dump(snapshot, f, protocol=pickle.HIGHEST_PROTOCOL)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    checkpoints.write_atomically(path, snapshot)
 
 
 def read_snapshot(path: Path) -> dict:
     """A snapshot written by write_snapshot (only ever one of ours: see the module docstring)."""
     try:
-        with open(path, "rb") as f:
-            snapshot = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
-        raise SnapshotError(f"{path}: not a readable snapshot ({exc})") from None
-    if not isinstance(snapshot, dict):
-        raise SnapshotError(f"{path}: not a snapshot")
-    return snapshot
+        return checkpoints.read(path)
+    except checkpoints.CheckpointError as exc:
+        raise SnapshotError(str(exc)) from None

@@ -76,10 +76,13 @@ class LockstepLoop:
         self.need_recorder = False
         self.recorder_present = False
         self._obs_keys: dict[str, str] = {}     # robot id -> its observation key, built once
+        self.holding = False                    # restored from a checkpoint: wait for its robots (hold_for_robots)
+        self.rejoining: set[str] = set()        # those robots whose agents have not shown up yet
 
     # ------------------------------------------------------------ inputs
     def on_join(self, robot_id: str) -> None:
         """Bodies enter at the start or at a tick boundary, in id order, whatever order the tokens came in."""
+        self.rejoining.discard(robot_id)
         if robot_id in self.world.targets or robot_id in self._pending_joins or self.phase == FINISHED:
             return
         self._pending_joins.append(robot_id)
@@ -147,9 +150,24 @@ class LockstepLoop:
         return joins + self._emit([(self.keys.event("run"), begin), (self.keys.event("values"), values)]) \
             + self._observe()
 
+    def hold_for_robots(self) -> None:
+        """A loop restored from a checkpoint goes on only once the agents of its robots (and the recorder, if it
+        needs one) are there again: their bodies are in the arena, but no process may be listening yet."""
+        self.holding = True
+        self.rejoining = set(self.world.robot_ids)
+        self.recorder_present = False
+
+    def can_go_on(self) -> bool:
+        return self.holding and not self.rejoining and (self.recorder_present or not self.need_recorder)
+
+    def go_on(self) -> Outbox:
+        self.holding = False
+        return []
+
     def ready(self) -> bool:
         # With every robot gone, time stands still until one joins.
-        return self.phase == RUNNING and not self.awaiting and bool(self.world.robot_ids or self._pending_joins)
+        return (self.phase == RUNNING and not self.awaiting and not self.holding
+                and bool(self.world.robot_ids or self._pending_joins))
 
     def advance(self) -> Outbox:
         """Step the world with the commands gathered for this tick and send out the next tick."""

@@ -11,7 +11,9 @@ from pathlib import Path
 import zenoh
 
 from world import protocol as wire
+from world.checkpoint import loop_snapshot, restore_loop
 from world.loop import EVENT_KINDS, FINISHED, RUNNING, LockstepLoop
+from world.protocol import checkpoints
 from world.protocol.scenario import Scenario
 from world.protocol.session import open_session, session_config
 from world.sim import World
@@ -20,6 +22,7 @@ log = logging.getLogger("vchain.world")
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 _PROGRESS_EVERY = 0.5   # wall seconds
+WORLD_CHECKPOINT_VERSION = 1
 
 
 @dataclass
@@ -35,6 +38,51 @@ class WorldOptions:
     robots: int = 1                 # wait for this many before simulated time starts
     wait_recorder: bool = False
     zenoh_config: Path | None = None   # --zenoh-config: the base of the router's Zenoh config
+    checkpoint_every_s: float = 0.0    # lockstep only; 0: no checkpoints
+    checkpoint_dir: Path | None = None
+    resume: dict | None = None         # a world checkpoint (world/protocol/checkpoints.py) to go on from
+
+
+class Checkpointer:
+    """The world's side of a run's checkpoints: at every checkpoint tick, once each robot has answered it, the
+    loop's snapshot into the checkpoint directory (beside the agents' own files of the same tick)."""
+
+    def __init__(self, directory: Path, every_ticks: int, after_tick: int = 0):
+        self.directory, self.every, self.last = Path(directory), max(1, every_ticks), after_tick
+
+    def take_if_due(self, loop: LockstepLoop) -> None:
+        tick = loop.world.tick
+        if tick % self.every or tick <= self.last:
+            return
+        checkpoints.write(self.directory, checkpoints.WORLD, tick, world_checkpoint(loop))
+        self.last = tick
+
+
+def world_checkpoint(loop: LockstepLoop) -> dict:
+    return {"version": WORLD_CHECKPOINT_VERSION, "tick": loop.world.tick, "stamp_ns": loop.world.stamp_ns,
+            "robots": list(loop.world.robot_ids),
+            "seed": loop.world.seed, "namespace": loop.keys.ns, "loop": loop_snapshot(loop)}
+
+
+def world_loop(options: WorldOptions) -> LockstepLoop:
+    """A fresh loop, or with options.resume the checkpoint's, held until its robots' agents are back."""
+    if options.resume is not None:
+        loop = restore_loop(options.scenario, options.resume["loop"])
+        loop.need_recorder = options.wait_recorder
+        loop.hold_for_robots()
+        log.info("resuming at tick %d with %s", loop.world.tick, ", ".join(loop.world.robot_ids) or "no robots")
+        return loop
+    world = World(options.scenario, options.seed)
+    if options.checkpoint_every_s > 0:   # a snapshot needs every input of the physics from the start
+        world.physics.start_journal()
+    end_tick = max(1, round(options.sim_seconds / options.scenario.clock.dt))
+    loop = LockstepLoop(world, keys_of(options), end_tick, options.robots, lockstep=options.clock == LOCKSTEP)
+    loop.need_recorder = options.wait_recorder
+    return loop
+
+
+def keys_of(options: WorldOptions) -> wire.Keys:
+    return wire.Keys(options.namespace)
 
 
 class Inbox:
@@ -55,6 +103,7 @@ class Inbox:
         self.publishers = publishers
         self.events: queue.SimpleQueue = queue.SimpleQueue()
         self.lock = threading.Lock()
+        self.checkpointer: Checkpointer | None = None
 
     def on_command(self, sample) -> None:
         robot_id, payload = self.keys.robot_of(str(sample.key_expr)), sample.payload.to_bytes()
@@ -62,7 +111,7 @@ class Inbox:
         with self.lock:
             loop.on_command(robot_id, payload)
             if loop.lockstep:
-                outbox = advance_while_ready(loop)
+                outbox = advance_while_ready(loop, self.checkpointer)
                 if outbox:
                     self.publishers.send(outbox)
 
@@ -137,15 +186,15 @@ class Publishers:
 
 
 def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> LockstepLoop:
-    keys = wire.Keys(options.namespace)
-    world = World(options.scenario, options.seed)
-    end_tick = max(1, round(options.sim_seconds / options.scenario.clock.dt))
-    loop = LockstepLoop(world, keys, end_tick, options.robots, lockstep=options.clock == LOCKSTEP)
-    loop.need_recorder = options.wait_recorder
+    keys = keys_of(options)
+    loop = world_loop(options)
     config = session_config("router", listen=list(options.listen), connect=list(options.connect),
                             config_file=options.zenoh_config)
     with open_session(config) as session:
         inbox = Inbox(loop, keys, options.scenario.circuits, Publishers(session, keys))
+        if options.checkpoint_every_s > 0 and options.checkpoint_dir is not None:
+            every = round(options.checkpoint_every_s / options.scenario.clock.dt)
+            inbox.checkpointer = Checkpointer(options.checkpoint_dir, every, after_tick=loop.world.tick)
         session.declare_subscriber(keys.all_cmds, inbox.on_command)
         session.liveliness().declare_subscriber(keys.alive_robots, inbox.on_robot_liveliness, history=True)
         session.liveliness().declare_subscriber(keys.alive_recorder, inbox.on_recorder_liveliness, history=True)
@@ -180,8 +229,10 @@ def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: thread
             inbox.publish(loop.start)
             next_tick = time.monotonic() + tick_period
         elif loop.phase == RUNNING:
+            if loop.can_go_on():   # resumed, and every robot's agent (and the recorder) is back
+                inbox.publish(loop.go_on)
             if options.clock == LOCKSTEP:
-                inbox.publish(advance_while_ready, loop)   # after a leave or a join; commands step in callbacks
+                inbox.publish(advance_while_ready, loop, inbox.checkpointer)   # after a leave or a join
             elif time.monotonic() >= next_tick:
                 inbox.publish(loop.advance)
                 next_tick += tick_period
@@ -190,10 +241,13 @@ def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: thread
             next_progress = time.monotonic() + _PROGRESS_EVERY
 
 
-def advance_while_ready(loop: LockstepLoop) -> list:
-    """Every tick the loop can step now (in lockstep: once each robot has answered), as one outbox."""
+def advance_while_ready(loop: LockstepLoop, checkpointer: Checkpointer | None = None) -> list:
+    """Every tick the loop can step now (in lockstep: once each robot has answered), as one outbox; a checkpoint
+    of each tick due, before the world steps past it."""
     outbox = []
     while loop.ready():
+        if checkpointer is not None:
+            checkpointer.take_if_due(loop)
         outbox += loop.advance()
     return outbox
 

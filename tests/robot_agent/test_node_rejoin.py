@@ -67,3 +67,11 @@ def test_while_the_map_is_in_doubt_observations_are_held_and_the_latest_is_answe
     server.on_observation(_observation(4))
     server.trust_map(moved)                           # nothing held: nothing answered again
     assert [c.tick for c in commands] == [1, 3, 4]
+
+
+def test_a_final_observation_while_the_map_is_in_doubt_ends_the_run():
+    server = ObservationServer(agent_for(AgentOptions("r3"), Scenario()), _Sent(), _Sent(), AgentOptions("r3"))
+    server.doubt_map()
+    final = replace(wire.decode(_observation(7).payload.to_bytes(), wire.Observation), final=True)
+    server.on_observation(SimpleNamespace(payload=_Payload(wire.encode(final))))
+    assert server.ends.get_nowait() == 0 and server.held is None

@@ -106,3 +106,33 @@ def test_a_loop_is_snapshotted_only_between_ticks():
     loop._observe()
     with pytest.raises(SnapshotError, match="not over"):
         loop_snapshot(loop)
+
+
+def test_a_loop_restored_for_a_zenoh_world_waits_for_its_robots_and_recorder_then_steps_as_the_original():
+    from world.checkpoint import restore_loop
+
+    world = World(PAPER, 5)
+    world.physics.start_journal()
+    loop = LockstepLoop(world, wire.Keys("hold"), end_tick=50, expected_robots=2)
+    loop.need_recorder = True
+    for rid in ("r0", "r1"):
+        loop.on_join(rid)
+    loop.recorder_present = True
+    pending = loop.start()
+    for _ in range(3):   # three ticks answered, then the snapshot at the boundary
+        for key, msg in pending:
+            if isinstance(msg, wire.Observation):
+                loop.on_local_command(msg.robot_id, wire.Command(msg.tick, msg.stamp_ns, msg.robot_id, 0.2, 0.1,
+                                                                 -1, "test"))
+        snapshot = copied(loop_snapshot(loop))
+        pending = loop.advance()
+    restored = restore_loop(PAPER, snapshot)
+    restored.hold_for_robots()
+    assert restored.ready() is False and restored.rejoining == {"r0", "r1"}
+    restored.on_join("r1")
+    restored.on_join("r0")
+    assert not restored.can_go_on()             # the robots are back, the recorder is not
+    restored.recorder_present = True
+    assert restored.can_go_on() and restored.go_on() == [] and restored.ready()
+    assert [wire.encode(m) for _, m in restored.advance()] == [wire.encode(m) for _, m in pending]
+    assert restored.world.robot_ids == ["r0", "r1"] and not restored._pending_joins   # no second body

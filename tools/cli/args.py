@@ -180,6 +180,22 @@ def add_world_options(parser: argparse.ArgumentParser) -> None:
                         help="with --clock realtime: simulated seconds per wall second (default: %(default)s)")
 
 
+def add_checkpoints(parser: argparse.ArgumentParser, resume_help: str) -> None:
+    parser.add_argument("--checkpoint-every", type=positive_float, default=None, metavar="S",
+                        help="with --clock lockstep: a checkpoint every S simulated seconds into --checkpoint-dir, "
+                             "from which --resume goes on bit for bit (default: none)")
+    parser.add_argument("--checkpoint-dir", type=Path, default=None, metavar="DIR",
+                        help="the run's checkpoint directory, shared by the world and its agents")
+    parser.add_argument("--resume", type=Path, default=None, metavar="DIR", help=resume_help)
+
+
+def check_checkpoint_args(args) -> None:
+    if args.checkpoint_every is not None and args.checkpoint_dir is None:
+        raise UsageError("--checkpoint-every needs --checkpoint-dir")
+    if args.checkpoint_every is not None and getattr(args, "clock", "lockstep") != "lockstep":
+        raise UsageError("--checkpoint-every needs --clock lockstep: only a lockstep run has whole ticks to keep")
+
+
 def add_agent_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("vc", "random", "static"), default="vc",
                         help="vc: Q-learning vacancy chains; random; static: one fixed circuit (default: %(default)s)")

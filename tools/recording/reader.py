@@ -15,6 +15,7 @@ from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Sche
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from tools.analysis.run_record import EVENT_TYPES, RunRecord
+from tools.recording.segments import segment_parts
 from world import protocol as wire
 
 # 2024-01-01T00:00:00Z. Simulated time starts near 0; shifting it to a plausible wall-clock date keeps
@@ -417,10 +418,24 @@ def read_run(path, states: bool = False) -> RunRecord:
     """
     metadata = check_vchain_recording(path)
     reader = RunReader(metadata.get("namespace", wire.DEFAULT_NAMESPACE), states=states)
-    for topic, _, payload in read_recording(path):
+    for topic, _, payload in read_run_messages(path):
         if reader.wants(topic):
             reader.add(topic, payload)
     return reader.record
+
+
+def read_run_messages(path) -> Iterator[tuple[str, int, bytes]]:
+    """read_recording of a whole run: a resumed run's segments one after the other, each cut where the next one's
+    checkpoint is (tools/recording/segments.py)."""
+    for part, after, until in segment_parts(Path(path)):
+        low = None if after is None else RECORDING_EPOCH_NS + after
+        high = None if until is None else RECORDING_EPOCH_NS + until
+        with warnings.catch_warnings():
+            if until is not None:   # a segment's recorder was killed: what it lost, the next segment holds
+                warnings.simplefilter("ignore", TruncatedRecordingWarning)
+            for topic, log_time, payload in read_recording(part):
+                if (low is None or log_time > low) and (high is None or log_time <= high):
+                    yield topic, log_time, payload
 
 
 def read_events(path) -> list:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 from tools.analysis.states import format_table, summarize
 from tools.errors import InputError
+from tools.recording import segments
+from tools.recording.reader import read_run
 from world import protocol as wire
 from world.protocol.session import as_tls, open_session, session_config
 
@@ -77,6 +79,7 @@ def _python(*args: str) -> list[str]:
 def agent_argv(robot_id: str, circuit: int, args, connect: list[str], zenoh_config: Path | None = None) -> list[str]:
     argv = _python("agent", "--id", robot_id, "--controller", args.controller, "--circuit", str(circuit),
                    "--seed", str(args.seed), "--namespace", args.namespace, "--wait", str(args.wait))
+    argv += _checkpoint_args(args)
     argv += _config_args(zenoh_config)   # a file name only: credentials never go on a command line `ps` shows
     for ep in connect:
         argv += ["--connect", ep]
@@ -154,7 +157,38 @@ def _world_argv(args, listen: list[str], seconds: float, zenoh_config: Path | No
         argv += ["--values", ",".join(f"{v:g}" for v in args.values)]
     if args.record:
         argv += ["--wait-recorder"]
-    return argv
+    return argv + _checkpoint_args(args)
+
+
+def _resumed_segment(args, run_dir: Path) -> segments.Segment:
+    """The recording segment of a run going on from its newest whole checkpoint."""
+    from world.protocol.checkpoints import latest_tick
+
+    tick, world = latest_tick(args.checkpoint_dir)
+    recorded = segments.recorded_until(run_dir) if args.record else None
+    if recorded is not None and recorded < world["stamp_ns"]:   # a recorder killed before its last flush
+        try:
+            tick, world = latest_tick(args.checkpoint_dir, at_most=tick - 1)
+        except ValueError:
+            print(f"warning: the recording ends at {recorded / 1e9:g} simulated s, before every checkpoint; "
+                  f"it will miss what came between", file=sys.stderr)
+    print(f"resuming {run_dir} at tick {tick} ({world['stamp_ns'] / 1e9:g} simulated s)", file=sys.stderr)
+    args.resume_tick = tick
+    return segments.add_next(run_dir, tick, world["stamp_ns"])
+
+
+def _checkpoint_args(args) -> list[str]:
+    """The world's and each agent's: where the run's checkpoints go, and with a resume, where it goes on from."""
+    every = getattr(args, "checkpoint_every", None)
+    if every is None:
+        return []
+    argv = ["--checkpoint-every", str(every), "--checkpoint-dir", str(args.checkpoint_dir)]
+    return argv + (["--resume", str(args.checkpoint_dir)] if getattr(args, "resuming", False) else [])
+
+
+def _world_resume_args(args) -> list[str]:
+    tick = getattr(args, "resume_tick", None)
+    return [] if tick is None else ["--resume-tick", str(tick)]
 
 
 class Monitor:
@@ -234,18 +268,19 @@ def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: floa
         listen = [as_tls(ep) for ep in listen]
     connect = [ep.replace("0.0.0.0", "127.0.0.1") for ep in listen[:1]]
     configs = run_configs(args, run_dir, robot_ids, listen)
-    group = ProcessGroup(run_dir / "logs")
+    segment = _resumed_segment(args, run_dir) if getattr(args, "resuming", False) else None
+    group = ProcessGroup(run_dir / "logs" if segment is None else segment.log_dir(run_dir))
     keys = wire.Keys(args.namespace)
     monitor = Monitor(keys)
     distractor = None
     try:
-        world = group.start("world", _world_argv(args, listen, seconds, configs.world))
+        world = group.start("world", _world_argv(args, listen, seconds, configs.world) + _world_resume_args(args))
         wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
         with open_session(session_config("client", connect=connect, config_file=configs.operator), 15.0) as session:
             session.declare_subscriber(keys.all_events, monitor.on_event)
             session.declare_subscriber(keys.progress, monitor.on_progress)
             _wait_for_token(session, keys.alive_world, world, 15.0)
-            recording = run_dir / "run.mcap"
+            recording = run_dir / ("run.mcap" if segment is None else segment.file)
             if args.record:
                 group.start("recorder", _python("record", "-o", str(recording), "--namespace", args.namespace,
                                                 "--connect", connect[0],
@@ -273,6 +308,8 @@ def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: floa
         if distractor is not None:
             distractor.release()   # a stopped process would not hear SIGTERM
         group.stop_all()
+    if segment is not None and args.record:   # the summary of the whole run: every segment, cut where each resumed
+        return _report_events(read_run(run_dir / "run.mcap").events, run_dir, recording, world.returncode)
     return _report(monitor, run_dir, recording if args.record else None, world.returncode)
 
 
@@ -357,6 +394,10 @@ def _forward_stop(stop: threading.Event, group: ProcessGroup) -> None:
 def _report(monitor: Monitor, run_dir: Path, recording: Path | None, world_status: int | None) -> int:
     with monitor.lock:
         events = list(monitor.events)
+    return _report_events(events, run_dir, recording, world_status)
+
+
+def _report_events(events: list, run_dir: Path, recording: Path | None, world_status: int | None) -> int:
     summary = summarize(events)
     (run_dir / "summary.json").write_text(json.dumps(summary.to_json(), indent=1))
     print(format_table(summary))

@@ -2,6 +2,7 @@
 at the end."""
 from __future__ import annotations
 
+import json
 from datetime import datetime
 from pathlib import Path
 
@@ -40,6 +41,15 @@ def add_arguments(parser) -> None:
                         help="how long each distraction lasts, in simulated seconds (default: 60)")
     parser.add_argument("--distraction-seed", type=int, metavar="N",
                         help="seed of the distraction schedule (default: --seed)")
+    parser.add_argument("--checkpoint-every", type=positive_float, default=None, metavar="S",
+                        help="over Zenoh with --clock lockstep: the world and every agent keep a checkpoint every S "
+                             "simulated seconds in OUT/<run>/checkpoints (their last two), from which --resume "
+                             "goes on bit for bit after any of them was killed (default: none)")
+    parser.add_argument("--resume", type=Path, default=None, metavar="RUNDIR",
+                        help="go on with the run in RUNDIR (made with --checkpoint-every) from its newest whole "
+                             "checkpoint, with the settings it was started with (other options are ignored): new "
+                             "world, agent and recorder processes, the recording in a new segment (run.1.mcap, "
+                             "...) that `vchain analyze` and `render` read with run.mcap as one run")
     parser.add_argument("--secure", action="store_true",
                         help="per-run credentials (one login per agent, the recorder and the operator) and Zenoh "
                              "access control on the world: each agent may only use its own keys, the recorder "
@@ -48,7 +58,14 @@ def add_arguments(parser) -> None:
                              "--zenoh-config OUT/<run>/secure/operator.json5`")
 
 
+RUN_SETTINGS = "run.json"   # what --resume needs of a checkpointed run's options
+_SAVED = ("robots", "ids", "first_index", "controller", "allocation", "qtables", "save_qtables", "wait", "scenario",
+          "seed", "clock", "values", "speed", "record", "namespace", "checkpoint_every", "zenoh_config")
+
+
 def main(args) -> int:
+    if args.resume is not None:
+        return resume(args)
     seconds = sim_seconds(args, 3600.0)
     if args.scenario is not None:   # a file, or a packaged scenario's name: the world process gets its path
         args.scenario = scenario_file(args.scenario)
@@ -69,11 +86,55 @@ def main(args) -> int:
     for ep in listen:
         if tcp_port_in_use(ep):
             raise UsageError(f"cannot listen on {ep}: the port is in use")
+    check_checkpoints(args)
     run_dir = args.out / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
     (run_dir / "logs").mkdir(parents=True)
     if args.save_qtables is None:
         args.save_qtables = run_dir / "qtables"
         args.save_qtables.mkdir()
+    if args.checkpoint_every is not None:
+        args.checkpoint_dir = run_dir / "checkpoints"
+        save_settings(args, seconds, run_dir)
     if args.transport == "inproc":
         return spawn.run_in_process(args, robot_ids, circuits, seconds, run_dir, load_scenario(args))
     return spawn.run_processes(args, robot_ids, circuits, seconds, run_dir, listen, stop_on_signals())
+
+
+def check_checkpoints(args) -> None:
+    if args.checkpoint_every is None:
+        return
+    for refused, why in ((args.transport != "zenoh", "--transport zenoh"),
+                         (args.clock != "lockstep", "--clock lockstep"),
+                         (args.distraction_rate is not None, "no --distraction-rate"), (args.secure, "no --secure")):
+        if refused:
+            raise UsageError(f"--checkpoint-every needs {why}")
+
+
+def save_settings(args, seconds: float, run_dir: Path) -> None:
+    settings = {name: getattr(args, name) for name in _SAVED}
+    settings["sim_seconds"] = seconds
+    (run_dir / RUN_SETTINGS).write_text(json.dumps(settings, indent=1, default=str))
+
+
+def resume(args) -> int:
+    """`vchain run --resume RUNDIR`: the run's own settings, new processes, from its newest whole checkpoint."""
+    from world.protocol.checkpoints import CheckpointError, latest_tick
+
+    run_dir = args.resume
+    try:
+        settings = json.loads((run_dir / RUN_SETTINGS).read_text())
+        latest_tick(run_dir / "checkpoints")
+    except (OSError, ValueError) as exc:   # CheckpointError is a ValueError, as a bad run.json is
+        kind = "checkpoint" if isinstance(exc, CheckpointError) else RUN_SETTINGS
+        raise UsageError(f"--resume {run_dir}: no {kind} of a run made with --checkpoint-every ({exc})") from None
+    for name, value in settings.items():
+        setattr(args, name, Path(value) if name in ("qtables", "save_qtables", "scenario", "zenoh_config")
+                and value is not None else value)
+    args.values = None if settings["values"] is None else tuple(settings["values"])
+    args.transport, args.secure, args.distraction_rate = "zenoh", False, None
+    args.checkpoint_dir, args.resuming = run_dir / "checkpoints", True
+    robot_ids = spawn.group_ids(args, args.robots)
+    circuits = spawn.allocation_circuits(args.allocation, len(robot_ids))
+    listen = [f"tcp/127.0.0.1:{free_port()}"]
+    return spawn.run_processes(args, robot_ids, circuits, settings["sim_seconds"], run_dir, listen,
+                               stop_on_signals())

@@ -4,8 +4,8 @@ from __future__ import annotations
 import json
 import sys
 
-from tools.cli.args import (UsageError, add_duration, add_network, add_world_options, load_scenario, positive_int,
-                            sim_seconds, stop_on_signals)
+from tools.cli.args import (UsageError, add_checkpoints, add_duration, add_network, add_world_options,
+                            check_checkpoint_args, load_scenario, positive_int, sim_seconds, stop_on_signals)
 from world.protocol.session import resolve_endpoints, tcp_port_in_use
 
 HELP = "the world process alone (a Zenoh router)"
@@ -19,6 +19,11 @@ def add_arguments(parser) -> None:
                         help="agents to wait for before simulated time starts (default: %(default)s)")
     parser.add_argument("--wait-recorder", action="store_true", help="also wait for a recorder before starting")
     add_network(parser, listen=True)
+    add_checkpoints(parser, "go on from the newest whole checkpoint in DIR (the world's and its robots' files of "
+                            "one tick), with the seed, namespace and scenario it was taken with; agents still "
+                            "running roll back to it, new ones need `vchain agent --resume DIR`")
+    parser.add_argument("--resume-tick", type=positive_int, default=None, metavar="T",
+                        help="with --resume: the newest whole checkpoint of tick T or earlier instead")
 
 
 def main(args) -> int:
@@ -29,13 +34,34 @@ def main(args) -> int:
     for ep in listen:
         if tcp_port_in_use(ep):
             raise UsageError(f"cannot listen on {ep}: the port is in use")
+    check_checkpoint_args(args)
     options = node.WorldOptions(scenario=scenario, seed=args.seed, namespace=args.namespace, listen=listen,
                                 connect=tuple(args.connect or ()), clock=args.clock, speed=args.speed,
                                 sim_seconds=sim_seconds(args, 3600.0), robots=args.robots,
-                                wait_recorder=args.wait_recorder, zenoh_config=args.zenoh_config)
+                                wait_recorder=args.wait_recorder, zenoh_config=args.zenoh_config,
+                                checkpoint_every_s=args.checkpoint_every or 0.0,
+                                checkpoint_dir=args.checkpoint_dir or args.resume,
+                                resume=None if args.resume is None else resumed_checkpoint(args, scenario))
     stop = stop_on_signals()
     loop = node.run(options, stop)
     print(json.dumps({"ticks": loop.world.tick, "robots": loop.world.robot_ids, "rejected": loop.rejects.total,
                       "published": sum(loop.published.values()), "published_by_key": loop.published,
                       "rejected_by_reason": loop.rejects.by_reason()}), file=sys.stderr)
     return 0
+
+
+def resumed_checkpoint(args, scenario) -> dict:
+    """The newest whole checkpoint in --resume, checked to be of this seed, namespace and scenario."""
+    from world.protocol.checkpoints import CheckpointError, latest_tick
+
+    try:
+        tick, snapshot = latest_tick(args.resume, args.resume_tick)
+    except CheckpointError as exc:
+        raise UsageError(f"--resume: {exc}") from None
+    for name, value in (("seed", args.seed), ("namespace", args.namespace)):
+        if snapshot.get(name) != value:
+            raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of --{name} "
+                             f"{snapshot.get(name)}, not {value}")
+    if snapshot["loop"]["world"]["scenario"] != scenario.to_dict():
+        raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of another scenario")
+    return snapshot

@@ -1,0 +1,28 @@
+"""A resumed run's segments read as one run: each segment up to the next one's checkpoint stamp."""
+from __future__ import annotations
+
+from tools.recording import segments
+from tools.recording.reader import RECORDING_EPOCH_NS, read_run_messages
+from tools.recording.recorder import RecordingWriter
+from world import protocol as wire
+
+
+def _segment(path, stamps_s) -> None:
+    writer = RecordingWriter(path, metadata={"namespace": "seg"})
+    for s in stamps_s:
+        writer.write("seg/world/progress", wire.encode(wire.Progress(int(s * 10), int(s * 1e9), 0, 1, "running", 0.0)))
+    writer.finish()
+
+
+def test_each_segment_holds_until_the_next_ones_checkpoint_and_the_next_goes_on_after_it(tmp_path):
+    _segment(tmp_path / "run.mcap", [1, 2, 3, 4])           # killed after 4 s; checkpoint at 2 s
+    assert segments.add_next(tmp_path, 20, 2_000_000_000).file == "run.1.mcap"
+    _segment(tmp_path / "run.1.mcap", [2, 3, 4, 5, 6])      # resumed at 2 s (its first message repeats the tick)
+    assert segments.add_next(tmp_path, 50, 5_000_000_000).file == "run.2.mcap"
+    _segment(tmp_path / "run.2.mcap", [5, 6, 7])
+    stamps = [(t - RECORDING_EPOCH_NS) / 1e9 for _, t, _ in read_run_messages(tmp_path / "run.mcap")]
+    assert stamps == [1, 2, 3, 4, 5, 6, 7]
+    assert segments.recorded_until(tmp_path) == 7_000_000_000
+    assert [(p.name, a, u) for p, a, u in segments.segment_parts(tmp_path / "run.1.mcap")] == \
+        [("run.1.mcap", None, None)]                        # a later segment alone is read as it is
+    assert (tmp_path / "logs" / "resume-2").is_dir()
