@@ -58,6 +58,11 @@ def add_arguments(parser) -> None:
                         help="measure the PettingZoo environment (tools/marl) against the bare in-process runner "
                              "instead: six Q-learning robots over --sim-seconds (default 600), medians of --repeats "
                              "(default 5) alternating runs, and the environment's cost in %%")
+    parser.add_argument("--checkpoints", action="store_true",
+                        help="measure what an in-process trial's checkpoints cost instead (a snapshot every 600 "
+                             "simulated s, as the engine's trials keep): six learners over --sim-seconds (default "
+                             "7200), medians of --repeats (default 3) alternating pairs with and without, in %%; "
+                             "the two must write the same result.json")
     engine = parser.add_argument_group("trials per hour (--engine)")
     engine.add_argument("--engine", action="store_true",
                         help="measure trials per hour through the trial engine against bare processes instead; "
@@ -114,7 +119,25 @@ def marl_main(args) -> int:
     return 0
 
 
+def checkpoints_main(args) -> int:
+    from tools.bench import checkpoints
+
+    given = [name for name in (*TICKS_ONLY, "trials", "jobs", "engine", "marl") if getattr(args, name)]
+    if given:
+        raise UsageError(f"--{given[0].replace('_', '-')} is not for --checkpoints")
+    try:
+        summary = checkpoints.measure(args.sim_seconds or 7200.0, args.repeats or 3, args.seed,
+                                      say=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
+    except checkpoints.CheckpointBenchError as exc:
+        print(f"vchain bench: error: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(summary) if args.json else checkpoints.format_summary(summary))
+    return 0
+
+
 def main(args) -> int:
+    if args.checkpoints:
+        return checkpoints_main(args)
     if args.marl:
         return marl_main(args)
     if args.engine:

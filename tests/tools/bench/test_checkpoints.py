@@ -1,0 +1,29 @@
+"""`vchain bench --checkpoints`: the same trial with and without checkpoints, which must write the same result."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.processes import assert_one_line_error, vchain
+from tools.bench import checkpoints
+
+
+def test_the_pairs_alternate_and_their_results_are_checked_to_be_the_same(monkeypatch):
+    said: list[str] = []
+    summary = checkpoints.measure(90.0, 2, seed=1, every_s=30.0, say=said.append)
+    assert [line.split(", ")[1].split(":")[0] for line in said] == \
+        ["with checkpoints", "without checkpoints", "without checkpoints", "with checkpoints"]
+    assert summary["snapshots"] == 3 and len(summary["cost_pct_per_pair"]) == 2
+    assert "a snapshot every 30 s: 3" in checkpoints.format_summary(summary)
+
+    real = checkpoints._timed
+    monkeypatch.setattr(checkpoints, "_timed", lambda spec, every: (*real(spec, every)[:2], str(every).encode()))
+    with pytest.raises(checkpoints.CheckpointBenchError):
+        checkpoints.measure(30.0, 1, seed=1, every_s=10.0)
+
+
+def test_the_command_prints_json_and_refuses_the_other_benches_options():
+    result = vchain("bench", "--checkpoints", "--sim-seconds", "40", "--repeats", "1", "--json", check=True)
+    assert json.loads(result.stdout)["measure"] == "checkpoint cost"
+    assert_one_line_error(vchain("bench", "--checkpoints", "--engine"), "--engine is not for --checkpoints")
