@@ -1,5 +1,6 @@
-"""Checkpoints over Zenoh: a world killed with -9 at a random moment and resumed from its checkpoint directory ends
-as the run that was never stopped, bit for bit, while its agents (real processes that stayed up) roll back."""
+"""Checkpoints: a run killed with -9 at a random moment (over Zenoh the world alone, whose agents stay up and roll
+back, or every process; in-process the one process) and resumed ends as the run that was never stopped, bit for
+bit: Q-tables, summary, and the recording's messages with its segments read as one run."""
 from __future__ import annotations
 
 import json
@@ -117,7 +118,34 @@ def test_resume_and_checkpoint_errors_are_one_line_and_status_2(tmp_path):
     from tests.processes import assert_one_line_error, vchain
 
     assert_one_line_error(vchain("run", "--resume", tmp_path), "--resume", "run.json")
-    assert_one_line_error(vchain("run", "--transport", "inproc", "--checkpoint-every", "10", "--out", tmp_path),
-                          "--checkpoint-every needs --transport zenoh")
+    assert_one_line_error(vchain("run", "--clock", "realtime", "--checkpoint-every", "10", "--out", tmp_path),
+                          "--checkpoint-every needs --clock lockstep")
+    assert_one_line_error(vchain("run", "--checkpoint-every", "10", "--distraction-rate", "5", "--out", tmp_path),
+                          "--checkpoint-every needs --transport inproc with --distraction-rate")
     assert_one_line_error(vchain("world", "--checkpoint-every", "10"), "--checkpoint-every needs --checkpoint-dir")
     assert_one_line_error(vchain("world", "--resume", tmp_path), "--resume", "no checkpoint")
+
+
+def test_an_in_process_run_killed_9_resumes_from_its_snapshot_with_its_distractions(tmp_path):
+    import subprocess
+
+    from tests.processes import vchain, vchain_argv
+
+    argv = ("run", "--transport", "inproc", "--robots", "3", "--seed", "2", "--sim-seconds", "600",
+            "--checkpoint-every", "60", "--distraction-rate", "30", "--distraction-seconds", "30")
+    vchain(*argv, "--out", tmp_path / "whole", timeout=120, check=True)
+    killed = subprocess.Popen(vchain_argv(*argv, "--out", tmp_path / "killed"), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        wait_until(lambda: list((tmp_path / "killed").glob("*/checkpoint.pkl")), 60, "the first snapshot")
+    finally:
+        killed.kill()
+        killed.wait(10)
+    run_dir, whole = next((tmp_path / "killed").iterdir()), next((tmp_path / "whole").iterdir())
+    assert not (run_dir / "summary.json").exists()   # killed before its end
+    vchain("run", "--resume", run_dir, timeout=120, check=True)
+    for robot in ("r0", "r1", "r2"):
+        assert (run_dir / "qtables" / f"{robot}.json").read_bytes() == \
+            (whole / "qtables" / f"{robot}.json").read_bytes()
+    assert json.loads((run_dir / "summary.json").read_text()) == json.loads((whole / "summary.json").read_text())
+    assert _per_key(run_dir) == _per_key(whole)

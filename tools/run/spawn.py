@@ -319,7 +319,7 @@ def run_in_process(args, robot_ids: list[str], circuits: list[int], seconds: flo
     run_dir/run.mcap with args.record; the summary at the end. Returns the exit status."""
     from robot_agent.node import AgentOptions
     from tools.recording.recorder import RecordingWriter, world_config_payload
-    from tools.run.inproc import run_inproc
+    from tools.run.inproc import Checkpoints, run_inproc
     from tools.run.progress import move_to, progress_bar
 
     options = [AgentOptions(robot_id=r, controller=args.controller, circuit=c, seed=args.seed,
@@ -327,8 +327,14 @@ def run_in_process(args, robot_ids: list[str], circuits: list[int], seconds: flo
                             save_qtable=args.save_qtables / f"{r}.json")
                for r, c in zip(robot_ids, circuits)]
     monitor = Monitor(wire.Keys(args.namespace))
-    recording = run_dir / "run.mcap" if args.record else None
+    resume = _inproc_resume(run_dir) if getattr(args, "resuming", False) else None
+    segment = None if resume is None else _inproc_segment(run_dir, resume, scenario)
+    recording = (run_dir / ("run.mcap" if segment is None else segment.file)) if args.record else None
     writer = RecordingWriter(recording, metadata={"namespace": args.namespace}) if recording else None
+    checkpoints = None
+    if getattr(args, "checkpoint_every", None) is not None:   # the recording holds every tick a snapshot has
+        checkpoints = Checkpoints(run_dir / INPROC_CHECKPOINT, args.checkpoint_every,
+                                  keep=writer.flush if writer is not None else lambda: None)
     if writer is not None:   # first, as the recorder writes the world's config reply over Zenoh
         writer.write(wire.Keys(args.namespace).config, world_config_payload(scenario))
     events_prefix = f"{args.namespace}/world/event/"
@@ -344,12 +350,33 @@ def run_in_process(args, robot_ids: list[str], circuits: list[int], seconds: flo
         try:
             run_inproc(scenario, options, args.seed, seconds, args.namespace,
                        writer.write if writer is not None else None, on_tick, on_message,
-                       distraction_plan(args, robot_ids, seconds))
+                       distraction_plan(args, robot_ids, seconds), checkpoints, resume)
         finally:
             if writer is not None:
                 writer.finish()
         move_to(bar, bar.total)
+    if segment is not None and recording is not None:   # the summary of the whole run, as over Zenoh
+        return _report_events(read_run(run_dir / "run.mcap").events, run_dir, recording, 0)
     return _report(monitor, run_dir, recording, 0)
+
+
+INPROC_CHECKPOINT = "checkpoint.pkl"   # an in-process run's one snapshot, replaced at every checkpoint
+
+
+def _inproc_resume(run_dir: Path) -> dict:
+    from world.checkpoint import SnapshotError, read_snapshot
+
+    try:
+        return read_snapshot(run_dir / INPROC_CHECKPOINT)
+    except SnapshotError as exc:
+        raise InputError(f"--resume {run_dir}: {exc}") from None
+
+
+def _inproc_segment(run_dir: Path, snapshot: dict, scenario) -> segments.Segment:
+    tick = snapshot["loop"]["world"]["tick"]
+    stamp_ns = tick * int(round(scenario.clock.dt * 1e9))
+    print(f"resuming {run_dir} at tick {tick} ({stamp_ns / 1e9:g} simulated s)", file=sys.stderr)
+    return segments.add_next(run_dir, tick, stamp_ns)
 
 
 def distraction_plan(args, robot_ids: list[str], seconds: float) -> tuple:

@@ -42,9 +42,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--distraction-seed", type=int, metavar="N",
                         help="seed of the distraction schedule (default: --seed)")
     parser.add_argument("--checkpoint-every", type=positive_float, default=None, metavar="S",
-                        help="over Zenoh with --clock lockstep: the world and every agent keep a checkpoint every S "
-                             "simulated seconds in OUT/<run>/checkpoints (their last two), from which --resume "
-                             "goes on bit for bit after any of them was killed (default: none)")
+                        help="with --clock lockstep: a checkpoint every S simulated seconds, from which --resume "
+                             "goes on bit for bit after a kill: over Zenoh the world and every agent keep their own "
+                             "in OUT/<run>/checkpoints (their last two), in-process the run keeps one, "
+                             "OUT/<run>/checkpoint.pkl (default: none)")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUNDIR",
                         help="go on with the run in RUNDIR (made with --checkpoint-every) from its newest whole "
                              "checkpoint, with the settings it was started with (other options are ignored): new "
@@ -60,7 +61,8 @@ def add_arguments(parser) -> None:
 
 RUN_SETTINGS = "run.json"   # what --resume needs of a checkpointed run's options
 _SAVED = ("robots", "ids", "first_index", "controller", "allocation", "qtables", "save_qtables", "wait", "scenario",
-          "seed", "clock", "values", "speed", "record", "namespace", "checkpoint_every", "zenoh_config")
+          "seed", "clock", "values", "speed", "record", "namespace", "checkpoint_every", "zenoh_config", "transport",
+          "distraction_rate", "distraction_seconds", "distraction_seed")
 
 
 def main(args) -> int:
@@ -103,9 +105,10 @@ def main(args) -> int:
 def check_checkpoints(args) -> None:
     if args.checkpoint_every is None:
         return
-    for refused, why in ((args.transport != "zenoh", "--transport zenoh"),
-                         (args.clock != "lockstep", "--clock lockstep"),
-                         (args.distraction_rate is not None, "no --distraction-rate"), (args.secure, "no --secure")):
+    zenoh = args.transport == "zenoh"
+    for refused, why in ((args.clock != "lockstep", "--clock lockstep"),
+                         (zenoh and args.distraction_rate is not None, "--transport inproc with --distraction-rate"),
+                         (args.secure, "no --secure")):
         if refused:
             raise UsageError(f"--checkpoint-every needs {why}")
 
@@ -123,18 +126,21 @@ def resume(args) -> int:
     run_dir = args.resume
     try:
         settings = json.loads((run_dir / RUN_SETTINGS).read_text())
-        latest_tick(run_dir / "checkpoints")
-    except (OSError, ValueError) as exc:   # CheckpointError is a ValueError, as a bad run.json is
+        if settings["transport"] == "zenoh":
+            latest_tick(run_dir / "checkpoints")
+    except (OSError, ValueError, KeyError) as exc:   # CheckpointError is a ValueError, as a bad run.json is
         kind = "checkpoint" if isinstance(exc, CheckpointError) else RUN_SETTINGS
         raise UsageError(f"--resume {run_dir}: no {kind} of a run made with --checkpoint-every ({exc})") from None
     for name, value in settings.items():
         setattr(args, name, Path(value) if name in ("qtables", "save_qtables", "scenario", "zenoh_config")
                 and value is not None else value)
     args.values = None if settings["values"] is None else tuple(settings["values"])
-    args.transport, args.secure, args.distraction_rate = "zenoh", False, None
-    args.checkpoint_dir, args.resuming = run_dir / "checkpoints", True
+    args.secure, args.checkpoint_dir, args.resuming = False, run_dir / "checkpoints", True
     robot_ids = spawn.group_ids(args, args.robots)
     circuits = spawn.allocation_circuits(args.allocation, len(robot_ids))
+    if args.transport == "inproc":
+        return spawn.run_in_process(args, robot_ids, circuits, settings["sim_seconds"], run_dir,
+                                    load_scenario(args))
     listen = [f"tcp/127.0.0.1:{free_port()}"]
     return spawn.run_processes(args, robot_ids, circuits, settings["sim_seconds"], run_dir, listen,
                                stop_on_signals())
