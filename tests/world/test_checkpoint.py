@@ -120,7 +120,7 @@ def test_a_loop_restored_for_a_zenoh_world_waits_for_its_robots_and_recorder_the
     loop.recorder_present = True
     pending = loop.start()
     for _ in range(3):   # three ticks answered, then the snapshot at the boundary
-        for key, msg in pending:
+        for _, msg in pending:
             if isinstance(msg, wire.Observation):
                 loop.on_local_command(msg.robot_id, wire.Command(msg.tick, msg.stamp_ns, msg.robot_id, 0.2, 0.1,
                                                                  -1, "test"))

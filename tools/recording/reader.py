@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -347,6 +347,18 @@ def open_recording(path: Path | str) -> RecordingInfo:
         raise RecordingError(f"{path} is an MCAP file but not a vchain recording "
                              f"(written by {info.library or 'an unnamed program'})")
     return info
+
+
+def open_run(path: Path | str) -> RecordingInfo:
+    """open_recording of a whole run: for a resumed run's run.mcap, its first segment's facts with the end (time,
+    finish, completeness) of its last segment (tools/recording/segments.py)."""
+    parts = segment_parts(Path(path))
+    first = open_recording(parts[0][0])
+    if len(parts) == 1:
+        return first
+    last = open_recording(parts[-1][0])
+    return replace(first, complete=last.complete, truncation=last.truncation, end_s=last.end_s,
+                   finished=last.finished, wall_seconds=last.wall_seconds)
 
 
 def read_messages(info: RecordingInfo, topics: list[str], starting_at: int) -> Iterator[tuple[str, int, bytes]]:

@@ -8,7 +8,7 @@ from pathlib import Path
 from tools.analysis.render import (ANIMATION_SUFFIXES, MAX_FRAMES, PICTURE_DPI, ffmpeg_binary, render_animation,
                                    render_picture, run_data)
 from tools.cli.args import UsageError, positive_float, truncation_reported
-from tools.recording.reader import RecordingError, open_recording, read_run
+from tools.recording.reader import RecordingError, open_run, read_run
 
 HELP = "draw a recording: arena, trajectories, time per h:l state (PNG) or an animation (GIF or MP4)"
 DESCRIPTION = (
@@ -66,7 +66,7 @@ def main(args) -> int:
             raise UsageError("--animate needs Pillow: .venv/bin/pip install pillow") from None
     try:
         with truncation_reported("vchain render"):
-            run = run_data(open_recording(args.recording), read_run(args.recording, states=True))
+            run = run_data(open_run(args.recording), read_run(args.recording, states=True))
     except RecordingError as exc:
         raise UsageError(str(exc)) from None
     if not run.tracks:
