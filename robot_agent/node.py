@@ -215,12 +215,14 @@ class ObservationServer:
             self.ends.put(0)
             return
         if self.goes_back(obs.tick):
-            agent = self.roll_back(obs.tick - 1)
-            if agent is None:
+            rolled = self.roll_back(obs.tick - 1)
+            if rolled is None:
                 return
+            agent = rolled
         command, status = agent.step(obs)
-        if self.checkpoint_every and obs.tick and obs.tick % self.checkpoint_every == 0:   # before the world has it
-            checkpoints.write(self.options.checkpoint_dir, agent.robot_id, obs.tick, agent_snapshot(agent))
+        directory = self.options.checkpoint_dir
+        if directory is not None and self.checkpoint_every and obs.tick and obs.tick % self.checkpoint_every == 0:
+            checkpoints.write(directory, agent.robot_id, obs.tick, agent_snapshot(agent))   # before the world has it
         self.last_tick = obs.tick
         self.cmd_pub.put(wire.encode(command))
         if status is not None:
@@ -239,10 +241,11 @@ class ObservationServer:
     def roll_back(self, tick: int) -> Agent | None:
         """This robot as its checkpoint of `tick` left it, as a fresh agent; None (and the exit status 5 for a
         --resume agent) if there is no such file."""
-        robot_id, path = self.agent.robot_id, checkpoints.file_of(self.options.checkpoint_dir, self.agent.robot_id,
-                                                                   tick)
+        robot_id, directory = self.agent.robot_id, self.options.checkpoint_dir
+        if directory is None:   # goes_back() is never true without one
+            return self.agent
         try:
-            snapshot = checkpoints.read(path)
+            snapshot = checkpoints.read(checkpoints.file_of(directory, robot_id, tick))
             agent = agent_for(self.options, self.agent.scenario)
             restore_agent(agent, snapshot)
         except (checkpoints.CheckpointError, AgentSnapshotError) as exc:
