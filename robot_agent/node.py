@@ -164,8 +164,9 @@ class ObservationServer:
         self.map_known = True
         self.held: bytes | None = None   # the latest observation while the map is in doubt
         self.last_tick: int | None = None   # of the last observation answered
-        self.checkpoint_every = (round(options.checkpoint_every_s / agent.scenario.clock.dt)
+        self.checkpoint_every = (checkpoints.every_ticks(options.checkpoint_every_s, agent.scenario.clock.dt)
                                  if options.checkpoint_every_s > 0 and options.checkpoint_dir is not None else 0)
+        self.checkpoint_failures = 0
 
     def on_observation(self, sample) -> None:
         payload = sample.payload.to_bytes()
@@ -222,7 +223,7 @@ class ObservationServer:
         command, status = agent.step(obs)
         directory = self.options.checkpoint_dir
         if directory is not None and self.checkpoint_every and obs.tick and obs.tick % self.checkpoint_every == 0:
-            checkpoints.write(directory, agent.robot_id, obs.tick, agent_snapshot(agent))   # before the world has it
+            self.write_checkpoint(directory, agent, obs.tick)   # before the world has the answer
         self.last_tick = obs.tick
         self.cmd_pub.put(wire.encode(command))
         if status is not None:
@@ -230,6 +231,14 @@ class ObservationServer:
         if time.monotonic() - self.last_save > self.options.save_every_seconds:
             save(agent, self.options.save_qtable)
             self.last_save = time.monotonic()
+
+    def write_checkpoint(self, directory: Path, agent: Agent, tick: int) -> None:
+        try:
+            checkpoints.write(directory, agent.robot_id, tick, agent_snapshot(agent))
+        except OSError as exc:   # a full disk costs this checkpoint (the tick is not whole), not the answer
+            self.checkpoint_failures += 1
+            log.error("%s: checkpoint of tick %d not written: %s [%d so far]", agent.robot_id, tick, exc,
+                      self.checkpoint_failures)
 
     def goes_back(self, tick: int) -> bool:
         """A world resumed from a checkpoint: the first observation of a --resume agent, or one that is not
@@ -260,7 +269,10 @@ class ObservationServer:
         return agent
 
     def on_world_liveliness(self, sample) -> None:
-        self.ends.put(WORLD_LOST if sample.kind == zenoh.SampleKind.DELETE else WORLD_BACK)
+        lost = sample.kind == zenoh.SampleKind.DELETE
+        if lost and not self.options.exit_on_world_loss:
+            self.doubt_map()   # here, not on the main thread: a new world's first observation may come next
+        self.ends.put(WORLD_LOST if lost else WORLD_BACK)
 
     def close(self) -> None:
         """No more answers; the Q-table as the last one left it is saved."""

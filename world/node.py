@@ -22,6 +22,7 @@ log = logging.getLogger("vchain.world")
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 _PROGRESS_EVERY = 0.5   # wall seconds
+_HOLD_LOG_EVERY = 5.0   # wall seconds between the names of the robots a resumed world waits for
 WORLD_CHECKPOINT_VERSION = 1
 
 
@@ -49,13 +50,18 @@ class Checkpointer:
 
     def __init__(self, directory: Path, every_ticks: int, after_tick: int = 0):
         self.directory, self.every, self.last = Path(directory), max(1, every_ticks), after_tick
+        self.failed = 0
 
     def take_if_due(self, loop: LockstepLoop) -> None:
         tick = loop.world.tick
         if tick % self.every or tick <= self.last:
             return
-        checkpoints.write(self.directory, checkpoints.WORLD, tick, world_checkpoint(loop))
         self.last = tick
+        try:
+            checkpoints.write(self.directory, checkpoints.WORLD, tick, world_checkpoint(loop))
+        except OSError as exc:   # a full disk costs this checkpoint, not the run
+            self.failed += 1
+            log.error("checkpoint of tick %d not written: %s [%d so far]", tick, exc, self.failed)
 
 
 def world_checkpoint(loop: LockstepLoop) -> dict:
@@ -193,7 +199,7 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
     with open_session(config) as session:
         inbox = Inbox(loop, keys, options.scenario.circuits, Publishers(session, keys))
         if options.checkpoint_every_s > 0 and options.checkpoint_dir is not None:
-            every = round(options.checkpoint_every_s / options.scenario.clock.dt)
+            every = checkpoints.every_ticks(options.checkpoint_every_s, options.scenario.clock.dt)
             inbox.checkpointer = Checkpointer(options.checkpoint_dir, every, after_tick=loop.world.tick)
         session.declare_subscriber(keys.all_cmds, inbox.on_command)
         session.liveliness().declare_subscriber(keys.alive_robots, inbox.on_robot_liveliness, history=True)
@@ -217,6 +223,7 @@ def run(options: WorldOptions, stop: threading.Event, on_ready=None) -> Lockstep
 
 def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: threading.Event, started: float) -> None:
     next_progress = 0.0
+    next_hold_log = time.monotonic() + _HOLD_LOG_EVERY
     tick_period = options.scenario.clock.dt / options.speed
     next_tick = 0.0
     while not stop.is_set() and loop.phase != FINISHED:
@@ -231,6 +238,10 @@ def _serve(loop: LockstepLoop, inbox: Inbox, options: WorldOptions, stop: thread
         elif loop.phase == RUNNING:
             if loop.can_go_on():   # resumed, and every robot's agent (and the recorder) is back
                 inbox.publish(loop.go_on)
+            elif loop.holding and time.monotonic() >= next_hold_log:
+                log.warning("resumed at tick %d: waiting for %s", loop.world.tick,
+                            ", ".join(sorted(loop.rejoining)) or "the recorder")
+                next_hold_log = time.monotonic() + _HOLD_LOG_EVERY
             if options.clock == LOCKSTEP:
                 inbox.publish(advance_while_ready, loop, inbox.checkpointer)   # after a leave or a join
             elif time.monotonic() >= next_tick:

@@ -16,7 +16,7 @@ from .conftest import wait_until
 pytestmark = pytest.mark.integration
 
 IDS = ("r0", "r1")
-SEED, SIM, EVERY = 3, 150.0, 20.0   # simulated s: seven checkpoints, 200 ticks apart
+SEED, SIM, EVERY = 3, 300.0, 20.0   # simulated s: fifteen checkpoints, 200 ticks apart
 
 
 def _world_args(checkpoint_dir) -> tuple[str, ...]:
@@ -36,7 +36,7 @@ def _run(net, processes, tmp_path, kill_after_tick: int | None = None) -> tuple[
     if kill_after_tick is not None:
         wait_until(lambda: any(t >= kill_after_tick for t in checkpoints.ticks_of(store, checkpoints.WORLD)), 60,
                    f"the world's checkpoint of tick {kill_after_tick}")
-        time.sleep(random.Random(kill_after_tick).uniform(0.0, 0.3))   # a moment between two checkpoints
+        time.sleep(random.Random(kill_after_tick).uniform(0.05, 0.3))   # past it, before the next one or so
         world.kill()
         world.wait(10)
         resumed_at, _ = checkpoints.latest_tick(store)
@@ -124,6 +124,10 @@ def test_resume_and_checkpoint_errors_are_one_line_and_status_2(tmp_path):
                           "--checkpoint-every needs --transport inproc with --distraction-rate")
     assert_one_line_error(vchain("world", "--checkpoint-every", "10"), "--checkpoint-every needs --checkpoint-dir")
     assert_one_line_error(vchain("world", "--resume", tmp_path), "--resume", "no checkpoint")
+    checkpoints.write(tmp_path, checkpoints.WORLD, 100, {"robots": []})
+    assert_one_line_error(vchain("world", "--checkpoint-every", "10", "--checkpoint-dir", tmp_path),
+                          "holds another run's checkpoints")
+    assert_one_line_error(vchain("world", "--resume", tmp_path, "--clock", "realtime"), "needs --clock lockstep")
 
 
 def test_an_in_process_run_killed_9_resumes_from_its_snapshot_with_its_distractions(tmp_path):

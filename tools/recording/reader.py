@@ -34,12 +34,12 @@ class TruncatedRecordingWarning(UserWarning):
 
 
 # ---------------------------------------------------------------- raw messages
-def read_recording(path: Path | str) -> Iterator[tuple[str, int, bytes]]:
+def read_recording(path: Path | str, warn_truncated: bool = True) -> Iterator[tuple[str, int, bytes]]:
     """Yield (topic, log_time_ns, payload) in file order.
 
     Reads finished files and unfinished ones (writer killed): for the latter every complete chunk is
-    yielded, then a TruncatedRecordingWarning is issued. Raises RecordingError for a missing, empty or
-    non-MCAP file.
+    yielded, then (unless `warn_truncated` is off) a TruncatedRecordingWarning is issued. Raises RecordingError
+    for a missing, empty or non-MCAP file.
     """
     path = Path(path)
     try:
@@ -50,8 +50,8 @@ def read_recording(path: Path | str) -> Iterator[tuple[str, int, bytes]]:
         _check_start(stream, path)
         stream.seek(len(MCAP_MAGIC))
         records = StreamReader(stream, skip_magic=True, emit_chunks=True).records
-        yielded = yield from _messages(records, path)
-        if yielded is not None and stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        yielded = yield from _messages(records, path, warn_truncated)
+        if warn_truncated and yielded is not None and stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             _warn_truncated(path, yielded, "no closing magic")
 
 
@@ -141,7 +141,7 @@ def _check_start(stream, path: Path) -> None:
         raise RecordingError(f"{path} has the MCAP magic but no header: not a recording")
 
 
-def _messages(records: Iterator[Any], path: Path) -> Iterator[tuple[str, int, bytes]]:
+def _messages(records: Iterator[Any], path: Path, warn_truncated: bool = True) -> Iterator[tuple[str, int, bytes]]:
     """Yield the messages; return their count when the footer was reached, None when the file ended early."""
     topics: dict[int, str] = {}
     yielded = 0
@@ -153,7 +153,8 @@ def _messages(records: Iterator[Any], path: Path) -> Iterator[tuple[str, int, by
         except Exception as exc:
             # A killed writer leaves a partial record; the errors it causes vary (mcap EndOfFile,
             # struct.error, zstd/lz4 errors, CRC mismatch), so any of them marks the end of what is readable.
-            _warn_truncated(path, yielded, type(exc).__name__)
+            if warn_truncated:
+                _warn_truncated(path, yielded, type(exc).__name__)
             return None
         for item in contents:
             if isinstance(item, Channel):
@@ -438,16 +439,28 @@ def read_run(path, states: bool = False) -> RunRecord:
 
 def read_run_messages(path) -> Iterator[tuple[str, int, bytes]]:
     """read_recording of a whole run: a resumed run's segments one after the other, each cut where the next one's
-    checkpoint is (tools/recording/segments.py)."""
+    checkpoint is (tools/recording/segments.py).
+
+    A segment holds what is stamped up to the cut; the next one what is stamped after it, and of the world's events
+    stamped at the cut those the segment before did not hold: a robot removed at the checkpoint's tick boundary is
+    removed after the snapshot (so the resumed world removes it again), or before it (so only the killed world's
+    recording has it)."""
+    at_cut: set[tuple[str, bytes]] = set()   # the events stamped at the last cut, as the segment before held them
     for part, after, until in segment_parts(Path(path)):
         low = None if after is None else RECORDING_EPOCH_NS + after
         high = None if until is None else RECORDING_EPOCH_NS + until
-        with warnings.catch_warnings():
-            if until is not None:   # a segment's recorder was killed: what it lost, the next segment holds
-                warnings.simplefilter("ignore", TruncatedRecordingWarning)
-            for topic, log_time, payload in read_recording(part):
-                if (low is None or log_time > low) and (high is None or log_time <= high):
-                    yield topic, log_time, payload
+        held: set[tuple[str, bytes]] = set()
+        # A segment that a later one supersedes lost only what that one holds: no warning for its cut end.
+        for topic, log_time, payload in read_recording(part, warn_truncated=until is None):
+            if high is not None and log_time > high:
+                continue
+            if low is not None and log_time <= low:
+                if not (log_time == low and "/world/event/" in topic and (topic, payload) not in at_cut):
+                    continue
+            if high is not None and log_time == high and "/world/event/" in topic:
+                held.add((topic, payload))
+            yield topic, log_time, payload
+        at_cut = held
 
 
 def read_events(path) -> list:

@@ -26,11 +26,18 @@ class Segment:
         return Path(run_dir) / self.logs
 
 
+class SegmentsError(ValueError):
+    """A segments.json that is not the list this module writes."""
+
+
 def listed(run_dir: Path) -> list[Segment]:
     path = Path(run_dir) / LIST
     if not path.is_file():
         return []
-    return [Segment(**entry) for entry in json.loads(path.read_text())]
+    try:
+        return [Segment(**entry) for entry in json.loads(path.read_text())]
+    except (ValueError, TypeError) as exc:   # not JSON, not a list of objects, other fields
+        raise SegmentsError(f"{path}: not a list of recording segments ({exc})") from None
 
 
 def add_next(run_dir: Path, from_tick: int, from_stamp_ns: int) -> Segment:
@@ -54,27 +61,31 @@ def segment_parts(recording: Path) -> list[tuple[Path, int | None, int | None]]:
     segments = listed(recording.parent) if recording.name == FIRST else []
     if not segments:
         return [(recording, None, None)]
-    bounds = [s.from_stamp_ns for s in segments]
+    starts: list[int | None] = [None] + [s.from_stamp_ns for s in segments]
     files = [recording] + [recording.parent / s.file for s in segments]
-    afters = [None] + bounds
-    untils = bounds + [None]
-    return [(f, a, u) for f, a, u in zip(files, afters, untils) if f.is_file()]
+    parts: list[tuple[Path, int | None, int | None]] = []
+    for i, (file, after) in enumerate(zip(files, starts)):
+        later = [start for start in starts[i + 1:] if start is not None]
+        until = min(later) if later else None   # a resume may go back before the one before it
+        if file.is_file() and (after is None or until is None or after < until):
+            parts.append((file, after, until))
+    return parts
 
 
 def recorded_until(run_dir: Path) -> int | None:
-    """The last stamp the run's latest segment holds (a killed recorder loses what it had not flushed); None
-    without a recording."""
+    """The last stamp the run's recording holds, its segments read as one run (a killed recorder loses what it had
+    not flushed); None without a recording."""
     import warnings
 
-    from tools.recording.reader import RECORDING_EPOCH_NS, RecordingError, TruncatedRecordingWarning, read_recording
+    # here, not at the top: the reader reads a run's segments with this module's segment_parts
+    from tools.recording.reader import (RECORDING_EPOCH_NS, RecordingError, TruncatedRecordingWarning,
+                                        read_run_messages)
 
-    known = listed(run_dir)
-    last = Path(run_dir) / (known[-1].file if known else FIRST)
     latest = None
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", TruncatedRecordingWarning)
-            for _, log_time, _ in read_recording(last):
+            warnings.simplefilter("ignore", TruncatedRecordingWarning)   # the last segment's recorder was killed
+            for _, log_time, _ in read_run_messages(Path(run_dir) / FIRST):
                 latest = log_time if latest is None else max(latest, log_time)
     except RecordingError:
         return None

@@ -161,19 +161,18 @@ def _world_argv(args, listen: list[str], seconds: float, zenoh_config: Path | No
 
 
 def _resumed_segment(args, run_dir: Path) -> segments.Segment:
-    """The recording segment of a run going on from its newest whole checkpoint."""
+    """The recording segment of a run going on from its newest whole checkpoint that the recording reaches past."""
     from world.protocol.checkpoints import latest_tick
 
     tick, world = latest_tick(args.checkpoint_dir)
     recorded = segments.recorded_until(run_dir) if args.record else None
-    if recorded is not None and recorded < world["stamp_ns"]:   # a recorder killed before its last flush
+    if recorded is not None and recorded <= world["stamp_ns"]:   # a recorder killed before its last flush
         try:
             tick, world = latest_tick(args.checkpoint_dir, at_most=tick - 1)
         except ValueError:
             print(f"warning: the recording ends at {recorded / 1e9:g} simulated s, before every checkpoint; "
                   f"it will miss what came between", file=sys.stderr)
     print(f"resuming {run_dir} at tick {tick} ({world['stamp_ns'] / 1e9:g} simulated s)", file=sys.stderr)
-    args.resume_tick = tick
     return segments.add_next(run_dir, tick, world["stamp_ns"])
 
 
@@ -184,11 +183,6 @@ def _checkpoint_args(args) -> list[str]:
         return []
     argv = ["--checkpoint-every", str(every), "--checkpoint-dir", str(args.checkpoint_dir)]
     return argv + (["--resume", str(args.checkpoint_dir)] if getattr(args, "resuming", False) else [])
-
-
-def _world_resume_args(args) -> list[str]:
-    tick = getattr(args, "resume_tick", None)
-    return [] if tick is None else ["--resume-tick", str(tick)]
 
 
 class Monitor:
@@ -274,8 +268,9 @@ def run_processes(args, robot_ids: list[str], circuits: list[int], seconds: floa
     monitor = Monitor(keys)
     distractor = None
     try:
-        world = group.start("world", _world_argv(args, listen, seconds, configs.world) + _world_resume_args(args))
-        wait_for_listener(world, connect[0], run_dir / "logs" / "world.log")
+        resume_tick = [] if segment is None else ["--resume-tick", str(segment.from_tick)]
+        world = group.start("world", _world_argv(args, listen, seconds, configs.world) + resume_tick)
+        wait_for_listener(world, connect[0], (group.log_dir or run_dir / "logs") / "world.log")
         with open_session(session_config("client", connect=connect, config_file=configs.operator), 15.0) as session:
             session.declare_subscriber(keys.all_events, monitor.on_event)
             session.declare_subscriber(keys.progress, monitor.on_progress)

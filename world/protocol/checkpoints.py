@@ -24,6 +24,11 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be read, or a directory without a whole checkpoint."""
 
 
+def every_ticks(every_s: float, dt: float) -> int:
+    """The checkpoint interval in ticks, the same for the world and its agents (at least one tick)."""
+    return max(1, round(every_s / dt))
+
+
 def file_of(directory: Path, owner: str, tick: int) -> Path:
     return Path(directory) / f"{owner}-{tick:010d}{SUFFIX}"
 

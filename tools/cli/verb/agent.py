@@ -48,6 +48,8 @@ def main(args) -> int:
     if args.save_qtable is not None and not args.save_qtable.parent.is_dir():
         raise UsageError(f"{args.save_qtable.parent}: no such directory for --save-qtable")
     check_checkpoint_args(args)
+    if args.resume is not None and args.checkpoint_dir not in (None, args.resume):
+        raise UsageError("--resume DIR goes on writing its checkpoints into DIR: leave out --checkpoint-dir")
     if args.resume is not None and not args.resume.is_dir():
         raise UsageError(f"--resume {args.resume}: no such checkpoint directory")
     options = node.AgentOptions(

@@ -120,7 +120,7 @@ def marl_main(args) -> int:
 
 
 def checkpoints_main(args) -> int:
-    from tools.bench import checkpoints
+    from tools.experiments import checkpoint_bench as checkpoints
 
     given = [name for name in (*TICKS_ONLY, "trials", "jobs", "engine", "marl") if getattr(args, name)]
     if given:

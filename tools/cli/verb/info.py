@@ -9,7 +9,7 @@ from pathlib import Path
 from tools.cli.args import UsageError
 from tools.recording.info import format_info
 from tools.recording.reader import RecordingError, open_recording
-from tools.recording.segments import segment_parts
+from tools.recording.segments import SegmentsError, segment_parts
 
 HELP = "what a recording holds: duration, robots, channels, counts, truncation"
 DESCRIPTION = ("Summarise an MCAP recording: simulated duration, robots (from join events and keys), each channel "
@@ -25,10 +25,10 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    parts = segment_parts(args.recording)
     try:
+        parts = segment_parts(args.recording)
         infos = [open_recording(part) for part, _, _ in parts]
-    except RecordingError as exc:
+    except (RecordingError, SegmentsError) as exc:
         raise UsageError(str(exc)) from None
     try:
         if len(parts) == 1:

@@ -3,6 +3,7 @@ at the end."""
 from __future__ import annotations
 
 import json
+import sys
 from datetime import datetime
 from pathlib import Path
 
@@ -126,16 +127,21 @@ def resume(args) -> int:
     run_dir = args.resume
     try:
         settings = json.loads((run_dir / RUN_SETTINGS).read_text())
+        if not isinstance(settings, dict) or "sim_seconds" not in settings:
+            raise ValueError(f"{RUN_SETTINGS} is not a run's settings")
+        settings.setdefault("transport", "zenoh")   # run.json before in-process checkpoints
         if settings["transport"] == "zenoh":
             latest_tick(run_dir / "checkpoints")
-    except (OSError, ValueError, KeyError) as exc:   # CheckpointError is a ValueError, as a bad run.json is
+    except (OSError, ValueError) as exc:   # CheckpointError is a ValueError, as a bad run.json is
         kind = "checkpoint" if isinstance(exc, CheckpointError) else RUN_SETTINGS
         raise UsageError(f"--resume {run_dir}: no {kind} of a run made with --checkpoint-every ({exc})") from None
     for name, value in settings.items():
         setattr(args, name, Path(value) if name in ("qtables", "save_qtables", "scenario", "zenoh_config")
                 and value is not None else value)
-    args.values = None if settings["values"] is None else tuple(settings["values"])
+    args.values = None if settings.get("values") is None else tuple(settings["values"])
     args.secure, args.checkpoint_dir, args.resuming = False, run_dir / "checkpoints", True
+    if not args.record:
+        print("warning: the run is not recorded, so its summary will be of the resumed part only", file=sys.stderr)
     robot_ids = spawn.group_ids(args, args.robots)
     circuits = spawn.allocation_circuits(args.allocation, len(robot_ids))
     if args.transport == "inproc":

@@ -6,6 +6,7 @@ import sys
 
 from tools.cli.args import (UsageError, add_checkpoints, add_duration, add_network, add_world_options,
                             check_checkpoint_args, load_scenario, positive_int, sim_seconds, stop_on_signals)
+from world.protocol import checkpoints
 from world.protocol.session import resolve_endpoints, tcp_port_in_use
 
 HELP = "the world process alone (a Zenoh router)"
@@ -28,6 +29,7 @@ def add_arguments(parser) -> None:
 
 def main(args) -> int:
     from world import node
+    from world.checkpoint import SnapshotError
 
     scenario = load_scenario(args)
     listen = tuple(resolve_endpoints(args.listen, args.zenoh_config, "listen", "router"))
@@ -35,6 +37,7 @@ def main(args) -> int:
         if tcp_port_in_use(ep):
             raise UsageError(f"cannot listen on {ep}: the port is in use")
     check_checkpoint_args(args)
+    check_world_checkpoints(args)
     options = node.WorldOptions(scenario=scenario, seed=args.seed, namespace=args.namespace, listen=listen,
                                 connect=tuple(args.connect or ()), clock=args.clock, speed=args.speed,
                                 sim_seconds=sim_seconds(args, 3600.0), robots=args.robots,
@@ -43,11 +46,25 @@ def main(args) -> int:
                                 checkpoint_dir=args.checkpoint_dir or args.resume,
                                 resume=None if args.resume is None else resumed_checkpoint(args, scenario))
     stop = stop_on_signals()
-    loop = node.run(options, stop)
+    try:
+        loop = node.run(options, stop)
+    except SnapshotError as exc:   # its physics does not replay to where it was: another code version
+        raise UsageError(f"--resume {args.resume}: {exc}") from None
     print(json.dumps({"ticks": loop.world.tick, "robots": loop.world.robot_ids, "rejected": loop.rejects.total,
                       "published": sum(loop.published.values()), "published_by_key": loop.published,
                       "rejected_by_reason": loop.rejects.by_reason()}), file=sys.stderr)
     return 0
+
+
+def check_world_checkpoints(args) -> None:
+    if args.resume is not None and args.clock != "lockstep":
+        raise UsageError("--resume needs --clock lockstep: a checkpoint is of a lockstep run")
+    if args.resume is not None and args.checkpoint_dir not in (None, args.resume):
+        raise UsageError("--resume DIR goes on writing its checkpoints into DIR: leave out --checkpoint-dir")
+    fresh = args.checkpoint_dir if args.resume is None else None
+    if fresh is not None and fresh.is_dir() and any(fresh.glob(f"*{checkpoints.SUFFIX}")):
+        raise UsageError(f"--checkpoint-dir {fresh} holds another run's checkpoints: resume it with --resume, or "
+                         f"give a new directory")
 
 
 def resumed_checkpoint(args, scenario) -> dict:
@@ -58,6 +75,9 @@ def resumed_checkpoint(args, scenario) -> dict:
         tick, snapshot = latest_tick(args.resume, args.resume_tick)
     except CheckpointError as exc:
         raise UsageError(f"--resume: {exc}") from None
+    if snapshot.get("version") != node_checkpoint_version():
+        raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of version "
+                         f"{snapshot.get('version')!r}; this code reads {node_checkpoint_version()}")
     for name, value in (("seed", args.seed), ("namespace", args.namespace)):
         if snapshot.get(name) != value:
             raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of --{name} "
@@ -65,3 +85,9 @@ def resumed_checkpoint(args, scenario) -> dict:
     if snapshot["loop"]["world"]["scenario"] != scenario.to_dict():
         raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of another scenario")
     return snapshot
+
+
+def node_checkpoint_version() -> int:
+    from world.node import WORLD_CHECKPOINT_VERSION
+
+    return WORLD_CHECKPOINT_VERSION

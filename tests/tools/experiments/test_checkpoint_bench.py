@@ -6,7 +6,7 @@ import json
 import pytest
 
 from tests.processes import assert_one_line_error, vchain
-from tools.bench import checkpoints
+from tools.experiments import checkpoint_bench as checkpoints
 
 
 def test_the_pairs_alternate_and_their_results_are_checked_to_be_the_same(monkeypatch):
