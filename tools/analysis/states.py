@@ -1,6 +1,8 @@
 """A run's h:l states from the world's events: time in each state, deliveries and performance per circuit.
 
-h counts the robots whose last target was on the high-value circuit, l those on the low-value one (the paper's 6.1).
+h counts the robots whose last target was on the high-value circuit, l those on the low-value one (the paper's 6.1);
+with more circuits the state counts each circuit's, from the most valuable down (h:m:l). Deliveries weigh 10 on the
+high-value circuit and 1 on every other.
 Pure functions of decoded protocol messages; `vchain analyze`, `vchain run`'s summary, the trials and the Foxglove
 /group channel all count states here.
 """
@@ -47,17 +49,33 @@ class Summary:
 
 
 def _group_size(state: str) -> int:
-    high, low = state.split(":")
-    return int(high) + int(low)
+    return sum(int(count) for count in state.split(":"))
 
 
-def state_order(robots: int) -> list[str]:
-    return [f"{h}:{robots - h}" for h in range(robots + 1)]
+def state_order(robots: int, circuits: int = 2) -> list[str]:
+    """Every state of `robots` robots over `circuits` circuits, h:l (or h:m:l, ...) with the counts on the more
+    valuable circuits first, in increasing order of those: 0:6, 1:5, ... for two circuits."""
+    return [":".join(map(str, counts)) for counts in compositions(robots, circuits)]
+
+
+def compositions(robots: int, parts: int) -> list[tuple[int, ...]]:
+    """Every way to count `robots` over `parts` ordered parts, the first count slowest-changing and increasing."""
+    if parts == 1:
+        return [(robots,)]
+    return [(first, *rest) for first in range(robots + 1) for rest in compositions(robots - first, parts - 1)]
 
 
 def high_circuit(values) -> int:
     """The high-value circuit (1-based) under these circuit values; circuit 1 while none are known."""
     return 1 + max(range(len(values)), key=lambda i: values[i]) if values else 1
+
+
+def value_order(values, circuits: int = 2) -> list[int]:
+    """The circuits (1-based) from the most valuable down, ties in circuit order; 1, 2, ... while no values are
+    known."""
+    if not values:
+        return list(range(1, circuits + 1))
+    return [1 + i for i in sorted(range(len(values)), key=lambda i: (-values[i], i))]
 
 
 def hl_state(circuits, high: int) -> str | None:
@@ -67,6 +85,14 @@ def hl_state(circuits, high: int) -> str | None:
         return None
     h = sum(1 for c in circuits if c == high)
     return f"{h}:{len(circuits) - h}"
+
+
+def composition_state(circuits, order: list[int]) -> str | None:
+    """The group's state over any number of circuits: how many present robots last served each circuit of `order`
+    (value_order), joined by ':'; for two circuits the paper's h:l. None as for hl_state."""
+    if not circuits or not all(circuits):
+        return None
+    return ":".join(str(sum(1 for c in circuits if c == circuit)) for circuit in order)
 
 
 class StateTracker:
@@ -89,7 +115,8 @@ class StateTracker:
 
     def state_key(self) -> str:
         circuits = [self.last_circuit.get(r) for r in self.present]
-        return hl_state(circuits, self.high_circuit()) or "unassigned"
+        order = value_order(self.values, max(2, len(self.values)))
+        return composition_state(circuits, order) or "unassigned"
 
     def advance_to(self, stamp_ns: int) -> None:
         stamp_ns = max(stamp_ns, self.start_ns)
@@ -164,8 +191,10 @@ def format_table(summary: Summary, disruptions: bool = True) -> str:
     lines = [f"simulated time: {summary.duration_s / 3600:.2f} h, robots: {', '.join(summary.robots) or '-'}", ""]
     shares = summary.state_shares()
     sizes = sorted({_group_size(k) for k in shares}, reverse=True)
+    circuits = max((k.count(":") + 1 for k in shares), default=2)
     for size in sizes:   # one row per group size: a breakdown turns 3:3 into 3:2 or 2:3
-        states = state_order(size)
+        states = state_order(size, circuits) if circuits == 2 else \
+            [s for s in state_order(size, circuits) if shares.get(s)]   # of the many, those that occurred
         lines.append(f"state ({size} robots) " + "".join(f"{s:>7}" for s in states))
         lines.append("time %" + " " * (len(f"state ({size} robots) ") - 6)
                      + "".join(f"{shares.get(s, 0.0):7.1f}" for s in states))
@@ -173,8 +202,7 @@ def format_table(summary: Summary, disruptions: bool = True) -> str:
     if unassigned:
         lines.append(f"unassigned   {unassigned:.0f} s (some robot had not reached a target yet)")
     lines.append("")
-    circuits = sorted(set(summary.deliveries) | set(summary.pickups))
-    for c in circuits:
+    for c in sorted(set(summary.deliveries) | set(summary.pickups)):
         lines.append(f"circuit {c}: {summary.deliveries.get(c, 0)} deliveries, {summary.pickups.get(c, 0)} pick-ups")
     lines.append(f"performance: {summary.performance_per_min:.2f} per minute "
                  f"(deliveries weighted {PERFORMANCE_WEIGHTS[0]:g} high-value, {PERFORMANCE_WEIGHTS[1]:g} low-value)")

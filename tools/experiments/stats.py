@@ -44,6 +44,20 @@ def equation5(m: int) -> list[float]:
     return [100.0 * comb(m, n) / 2 ** m for n in range(m + 1)]
 
 
+def multinomial_t(m: int, circuits: int) -> dict[str, float]:
+    """Equation 5 for any number of circuits: the share (%) of the circuits^m equally likely assignments of m robots
+    that give each state (state_order's names); for two circuits equation5's numbers."""
+    from tools.analysis.states import compositions
+
+    shares = {}
+    for counts in compositions(m, circuits):
+        ways, left = 1, m
+        for count in counts:
+            ways, left = ways * comb(left, count), left - count
+        shares[":".join(map(str, counts))] = 100.0 * ways / circuits ** m
+    return shares
+
+
 def state_names(robots: int) -> list[str]:
     return [f"{h}:{robots - h}" for h in range(robots + 1)]
 

@@ -1,0 +1,54 @@
+"""States over K circuits: compositions in the value order, the multinomial T, and for two circuits exactly the
+paper's h:l and Equation 5."""
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, strategies as st
+
+from tools.analysis.states import (composition_state, compositions, format_table, hl_state, state_order, summarize,
+                                   value_order)
+from tools.experiments.stats import equation5, multinomial_t
+from world import protocol as wire
+
+
+def test_two_circuits_give_the_papers_states_and_equation_5():
+    assert state_order(6) == [f"{h}:{6 - h}" for h in range(7)]
+    assert list(multinomial_t(6, 2).values()) == equation5(6)
+
+
+def test_three_circuits_count_each_circuit_from_the_most_valuable_down():
+    order = value_order((14.0, 17.0, 15.5))
+    assert order == [2, 3, 1]
+    assert composition_state([1, 2, 2, 3, 1, 1], order) == "2:1:3"
+    assert composition_state([1, None], order) is None
+    assert value_order((), 3) == [1, 2, 3]
+    assert state_order(2, 3) == ["0:0:2", "0:1:1", "0:2:0", "1:0:1", "1:1:0", "2:0:0"]
+    t = multinomial_t(9, 3)
+    assert len(t) == math.comb(11, 2) and math.isclose(sum(t.values()), 100.0)
+    assert math.isclose(t["3:3:3"], 100.0 * 1680 / 3 ** 9)   # 9! / (3! 3! 3!) of 19683
+
+
+@given(st.lists(st.integers(1, 2), min_size=1, max_size=12), st.sampled_from([(17.0, 14.0), (14.0, 17.0)]))
+def test_for_two_circuits_the_composition_is_hl_state(circuits, values):
+    high = 1 if values[0] > values[1] else 2
+    assert composition_state(circuits, value_order(values)) == hl_state(circuits, high)
+
+
+@given(st.integers(0, 7), st.integers(1, 4))
+def test_compositions_are_every_split_once(robots, parts):
+    splits = compositions(robots, parts)
+    assert len(splits) == len(set(splits)) == math.comb(robots + parts - 1, parts - 1)
+    assert all(sum(s) == robots and len(s) == parts for s in splits)
+
+
+def test_a_three_circuit_run_is_summarised_in_h_m_l_states():
+    s = 1_000_000_000
+    events = [wire.ValuesEvent(0, (17.0, 15.5, 14.0)), wire.JoinEvent(0, "r0", (0, 0, 0)),
+              wire.JoinEvent(0, "r1", (0, 0, 0)), wire.ArrivalEvent(10 * s, "r0", 0, 1, False, 17.0),
+              wire.ArrivalEvent(20 * s, "r1", 4, 3, False, 14.0),
+              wire.ArrivalEvent(50 * s, "r1", 2, 2, False, 15.5), wire.RunEvent(80 * s, "finish", (), 0)]
+    summary = summarize(events)
+    assert summary.state_seconds == {"unassigned": 20.0, "1:0:1": 30.0, "1:1:0": 30.0}
+    table = format_table(summary)
+    assert "1:0:1" in table and "1:1:0" in table and "2:0:0" not in table
