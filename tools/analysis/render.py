@@ -16,7 +16,7 @@ from typing import Any
 
 from tools.analysis.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX
 from tools.analysis.run_record import RunRecord
-from tools.analysis.states import Summary, high_circuit, hl_state, state_order, summarize
+from tools.analysis.states import Summary, composition_state, high_circuit, state_order, summarize, value_order
 from world import protocol as wire
 from world.protocol.scenario import SOURCE, Scenario
 
@@ -57,6 +57,14 @@ class RunData:
     @property
     def high_circuit(self) -> int:
         return high_circuit(self.values)
+
+    @property
+    def value_order(self) -> list[int]:
+        return value_order(self.values, self.scenario.circuits)
+
+    def rank(self, circuit: int) -> str:
+        order = self.value_order
+        return "high value" if circuit == order[0] else "low value" if circuit == order[-1] else "middle value"
 
 
 def run_data(info, record: RunRecord) -> RunData:
@@ -229,7 +237,7 @@ def _legend_handles(run: RunData, with_start: bool = True):
     handles = []
     for circuit in range(1, run.scenario.circuits + 1):
         value = run.values[circuit - 1] if circuit - 1 < len(run.values) else float("nan")
-        rank = "high value" if circuit == run.high_circuit else "low value"
+        rank = run.rank(circuit)
         handles.append(Line2D([], [], color=circuit_colour(circuit), linewidth=2.5,
                               label=f"last target on circuit {circuit} (r = {value:g}, {rank})"))
     handles.append(Line2D([], [], color=NO_CIRCUIT_COLOUR, linewidth=2.5, label="no target reached yet"))
@@ -247,9 +255,12 @@ def _state_bars(summary: Summary) -> tuple[list[str], list[float], list[int]]:
     """States in the order the table prints them (largest group first), their shares, and group sizes."""
     shares = summary.state_shares()
     sizes = sorted({sum(map(int, s.split(":"))) for s in shares}, reverse=True) or []
+    circuits = max((s.count(":") + 1 for s in shares), default=2)
     labels, heights, groups = [], [], []
     for size in sizes:
-        for state in state_order(size):
+        for state in state_order(size, circuits):
+            if circuits > 2 and not shares.get(state):   # of the many states of three or more circuits, those seen
+                continue
             labels.append(state)
             heights.append(shares.get(state, 0.0))
             groups.append(size)
@@ -273,10 +284,14 @@ def draw_histogram(ax, run: RunData, summary: Summary, robots_hint: int) -> list
     for bar, value in zip(bars, heights):
         ax.annotate(f"{value:.1f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()), xytext=(0, 2),
                     textcoords="offset points", ha="center", va="bottom", fontsize=8)
-    ax.set_xticks(positions, labels)
+    many = labels and labels[0].count(":") > 1
+    ax.set_xticks(positions, labels, rotation=90 if many else 0, fontsize=7 if many else None)
     ax.set_ylim(0, max(10.0, max(heights, default=0) * 1.3))   # room for the note at the top
     ax.grid(axis="y", color="0.9", zorder=0)
-    ax.set_xlabel(f"state h:l (h on circuit {run.high_circuit}, l on the other)")
+    if many:
+        ax.set_xlabel("state: robots on circuits " + ", ".join(map(str, run.value_order)) + " (by value)")
+    else:
+        ax.set_xlabel(f"state h:l (h on circuit {run.high_circuit}, l on the other)")
     ax.set_ylabel("share of time [%]")
     return list(bars)
 
@@ -299,9 +314,11 @@ def _duration(seconds: float) -> str:
     return f"{seconds:.0f} s"
 
 
-def _window_text(summary: Summary, start_s: float, end_s: float | None, high: int = 1) -> str:
-    window = (f"h:l: h robots whose last target was on\nthe high-value circuit {high}, l on the low one\n"
-              f"shares of {sum(summary.state_seconds.values()):.0f} s, from {start_s:g} s") + (
+def _window_text(summary: Summary, start_s: float, end_s: float | None, high: int = 1, circuits: int = 2) -> str:
+    meaning = (f"h:l: h robots whose last target was on\nthe high-value circuit {high}, l on the low one\n"
+               if circuits == 2 else "robots whose last target was on each\ncircuit, the most valuable first\n")
+    window = (meaning
+              + f"shares of {sum(summary.state_seconds.values()):.0f} s, from {start_s:g} s") + (
         f" to {end_s:g} s" if end_s is not None else " to the end")
     unassigned = summary.state_seconds.get("unassigned", 0.0)
     note = f"\nnot counted: {unassigned:.0f} s before every robot\nhad reached a target" if unassigned else ""
@@ -339,9 +356,9 @@ def render_picture(run: RunData, output: Path, start_s: float = 0.0, end_s: floa
                     fontsize=11)
     summary = summarize(run.events, start_s=start_s, end_s=end_s)
     draw_histogram(histogram, run, summary, len(run.tracks))
-    histogram.set_title("Time per state h:l", fontsize=11)
-    histogram.annotate(_window_text(summary, start_s, end_s, run.high_circuit), (0.02, 0.98), xycoords="axes fraction",
-                       va="top", fontsize=8, color="0.3", wrap=True)
+    histogram.set_title("Time per state " + ("h:l" if run.scenario.circuits == 2 else "h:m:l"), fontsize=11)
+    note = _window_text(summary, start_s, end_s, run.high_circuit, run.scenario.circuits)
+    histogram.annotate(note, (0.02, 0.98), xycoords="axes fraction", va="top", fontsize=8, color="0.3", wrap=True)
     fig.suptitle(_title(run), fontsize=13, fontweight="bold")
     if not run.scenario_recorded:
         fig.text(0.01, 0.01, "arena: the paper's default (no world config in this recording)", fontsize=8,
@@ -419,7 +436,7 @@ def render_animation(run: RunData, output: Path, frames_per_minute: float = 6.0,
                                            track.circuit[i], robot))
             trails.set_segments(segments)
             trails.set_color(colours)
-            state = hl_state(list(present.values()), run.high_circuit)
+            state = composition_state(list(present.values()), run.value_order)
             title.set_text(f"{Path(info.path).name}: t = {_clock(t)} simulated, {len(present)} robots"
                            + (f", state {state}" if state else ""))
             writer.grab_frame()

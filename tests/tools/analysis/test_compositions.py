@@ -52,3 +52,26 @@ def test_a_three_circuit_run_is_summarised_in_h_m_l_states():
     assert summary.state_seconds == {"unassigned": 20.0, "1:0:1": 30.0, "1:1:0": 30.0}
     table = format_table(summary)
     assert "1:0:1" in table and "1:1:0" in table and "2:0:0" not in table
+
+
+def test_nine_robots_on_the_packaged_three_circuit_world_are_counted_and_drawn_in_h_m_l(tmp_path):
+    from robot_agent.node import AgentOptions
+    from tools.analysis.render import RunData, _state_bars
+    from tools.run.inproc import run_inproc
+    from world.protocol.scenario import load
+
+    scenario = load("three-circuits")
+    assert scenario.circuits == 3 and len(scenario.start_poses) >= 9
+    events = []
+    ids = [f"r{i}" for i in range(9)]
+    run_inproc(scenario, [AgentOptions(r, seed=2) for r in ids], 2, 240.0,
+               on_message=lambda key, msg: events.append(msg) if "/world/event/" in key else None)
+    summary = summarize(events)
+    assigned = [s for s in summary.state_seconds if s != "unassigned"]
+    assert assigned and all(s.count(":") == 2 and sum(map(int, s.split(":"))) == 9 for s in assigned)
+    assert set(summary.deliveries) <= {1, 2, 3} and sum(summary.deliveries.values()) > 0
+    labels, heights, _ = _state_bars(summary)
+    assert set(labels) == {s for s in assigned if summary.state_shares()[s] > 0} and all(heights)
+    run = RunData(info=None, scenario=scenario, scenario_recorded=True, tracks={}, events=events,
+                  values=tuple(scenario.referee.circuit_values))
+    assert [run.rank(c) for c in (1, 2, 3)] == ["high value", "middle value", "low value"]
