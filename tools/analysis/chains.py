@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from tools.analysis.states import NS_PER_S, high_circuit, hl_state
+from tools.analysis.states import NS_PER_S, composition_state, high_circuit, value_order, value_rank
 from world import protocol as wire
 
 # A switch of circuit counts as a move only when the robot then reaches MIN_STAY targets in a row on the new
@@ -84,8 +84,8 @@ class _Serving:
 def _direction(origin: int, to: int, high: int, values: tuple[float, ...] | None) -> str:
     if not values or len(set(values)) == 1:
         return ""
-    source = "mixed" if origin == MIXED else "high" if origin == high else "low"
-    return f"{source}->{'high' if to == high else 'low'}"
+    source = "mixed" if origin == MIXED else value_rank(origin, values)
+    return f"{source}->{value_rank(to, values)}"
 
 
 class _ChainTracker:
@@ -102,7 +102,8 @@ class _ChainTracker:
         self.moves: list[Move] = []
 
     def state(self) -> str | None:
-        return hl_state([self.last_circuit.get(r) for r in self.present], high_circuit(self.values))
+        order = value_order(self.values or (), max(2, len(self.values or ())))
+        return composition_state([self.last_circuit.get(r) for r in self.present], order)
 
     def close_windows(self, t: float) -> None:
         """Fix the state at the end of the open window once time passes it (the next event is later)."""

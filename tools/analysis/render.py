@@ -16,7 +16,8 @@ from typing import Any
 
 from tools.analysis.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX
 from tools.analysis.run_record import RunRecord
-from tools.analysis.states import Summary, composition_state, high_circuit, state_order, summarize, value_order
+from tools.analysis.states import (Summary, composition_state, high_circuit, state_order, summarize, value_order,
+                                   value_rank)
 from world import protocol as wire
 from world.protocol.scenario import SOURCE, Scenario
 
@@ -63,8 +64,7 @@ class RunData:
         return value_order(self.values, self.scenario.circuits)
 
     def rank(self, circuit: int) -> str:
-        order = self.value_order
-        return "high value" if circuit == order[0] else "low value" if circuit == order[-1] else "middle value"
+        return value_rank(circuit, self.values or (0.0,) * self.scenario.circuits) + " value"
 
 
 def run_data(info, record: RunRecord) -> RunData:

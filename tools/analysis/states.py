@@ -78,6 +78,12 @@ def value_order(values, circuits: int = 2) -> list[int]:
     return [1 + i for i in sorted(range(len(values)), key=lambda i: (-values[i], i))]
 
 
+def value_rank(circuit: int, values) -> str:
+    """'high' for the most valuable circuit, 'low' for the least, 'middle' for any between."""
+    order = value_order(values, max(2, len(values)))
+    return "high" if circuit == order[0] else "low" if circuit == order[-1] else "middle"
+
+
 def hl_state(circuits, high: int) -> str | None:
     """The group's h:l state from each present robot's last circuit; None while there is no robot or some robot
     has reached no target yet (its circuit None or 0)."""
