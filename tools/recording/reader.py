@@ -463,6 +463,20 @@ def read_run_messages(path) -> Iterator[tuple[str, int, bytes]]:
         at_cut = held
 
 
+def recorded_until(run_dir) -> int | None:
+    """The last stamp a run's recording holds, its segments read as one run (a killed recorder loses what it had
+    not flushed); None without a recording."""
+    latest = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TruncatedRecordingWarning)   # the last segment's recorder was killed
+            for _, log_time, _ in read_run_messages(Path(run_dir) / "run.mcap"):
+                latest = log_time if latest is None else max(latest, log_time)
+    except RecordingError:
+        return None
+    return None if latest is None else latest - RECORDING_EPOCH_NS
+
+
 def read_events(path) -> list:
     """The world's events in a recording, decoded, in recorded order (see read_run)."""
     return read_run(path).events

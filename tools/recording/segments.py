@@ -71,22 +71,3 @@ def segment_parts(recording: Path) -> list[tuple[Path, int | None, int | None]]:
             parts.append((file, after, until))
     return parts
 
-
-def recorded_until(run_dir: Path) -> int | None:
-    """The last stamp the run's recording holds, its segments read as one run (a killed recorder loses what it had
-    not flushed); None without a recording."""
-    import warnings
-
-    # here, not at the top: the reader reads a run's segments with this module's segment_parts
-    from tools.recording.reader import (RECORDING_EPOCH_NS, RecordingError, TruncatedRecordingWarning,
-                                        read_run_messages)
-
-    latest = None
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", TruncatedRecordingWarning)   # the last segment's recorder was killed
-            for _, log_time, _ in read_run_messages(Path(run_dir) / FIRST):
-                latest = log_time if latest is None else max(latest, log_time)
-    except RecordingError:
-        return None
-    return None if latest is None else latest - RECORDING_EPOCH_NS

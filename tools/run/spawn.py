@@ -16,7 +16,7 @@ from pathlib import Path
 from tools.analysis.states import format_table, summarize
 from tools.errors import InputError
 from tools.recording import segments
-from tools.recording.reader import read_run
+from tools.recording.reader import read_run, recorded_until
 from world import protocol as wire
 from world.protocol.session import as_tls, open_session, session_config
 
@@ -165,7 +165,7 @@ def _resumed_segment(args, run_dir: Path) -> segments.Segment:
     from world.protocol.checkpoints import latest_tick
 
     tick, world = latest_tick(args.checkpoint_dir)
-    recorded = segments.recorded_until(run_dir) if args.record else None
+    recorded = recorded_until(run_dir) if args.record else None
     if recorded is not None and recorded <= world["stamp_ns"]:   # a recorder killed before its last flush
         try:
             tick, world = latest_tick(args.checkpoint_dir, at_most=tick - 1)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from tools.recording import segments
-from tools.recording.reader import RECORDING_EPOCH_NS, open_run, read_run_messages
+from tools.recording.reader import RECORDING_EPOCH_NS, open_run, read_run_messages, recorded_until
 from tools.recording.recorder import RecordingWriter
 from world import protocol as wire
 
@@ -22,7 +22,7 @@ def test_each_segment_holds_until_the_next_ones_checkpoint_and_the_next_goes_on_
     _segment(tmp_path / "run.2.mcap", [5, 6, 7])
     stamps = [(t - RECORDING_EPOCH_NS) / 1e9 for _, t, _ in read_run_messages(tmp_path / "run.mcap")]
     assert stamps == [1, 2, 3, 4, 5, 6, 7]
-    assert segments.recorded_until(tmp_path) == 7_000_000_000
+    assert recorded_until(tmp_path) == 7_000_000_000
     whole = open_run(tmp_path / "run.mcap")
     assert (whole.start_s, whole.end_s, whole.complete) == (1.0, 7.0, True)
     assert [(p.name, a, u) for p, a, u in segments.segment_parts(tmp_path / "run.1.mcap")] == \
