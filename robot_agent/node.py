@@ -297,9 +297,6 @@ class Rejoin:
         self.server, self.session, self.keys = server, session, keys
         self.options, self.scenario = options, scenario
 
-    def lost(self) -> None:
-        self.server.doubt_map()
-
     def back(self) -> int | None:
         """None when the robot rejoined; an exit status when it cannot."""
         agent = self.server.agent
@@ -353,8 +350,7 @@ def wait_for_the_end(server: ObservationServer, options: AgentOptions, stop: thr
             log.error("%s: the world went away; exiting as asked", robot_id)
             return 3
         log.warning("%s: the world went away; waiting for it to come back", robot_id)
-        lost = True
-        rejoin.lost()
+        lost = True   # the liveliness callback has put the server in doubt already
     return 0
 
 

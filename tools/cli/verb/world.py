@@ -69,15 +69,15 @@ def check_world_checkpoints(args) -> None:
 
 def resumed_checkpoint(args, scenario) -> dict:
     """The newest whole checkpoint in --resume, checked to be of this seed, namespace and scenario."""
-    from world.protocol.checkpoints import CheckpointError, latest_tick
+    from world.node import WORLD_CHECKPOINT_VERSION
 
     try:
-        tick, snapshot = latest_tick(args.resume, args.resume_tick)
-    except CheckpointError as exc:
+        tick, snapshot = checkpoints.latest_tick(args.resume, args.resume_tick)
+    except checkpoints.CheckpointError as exc:
         raise UsageError(f"--resume: {exc}") from None
-    if snapshot.get("version") != node_checkpoint_version():
+    if snapshot.get("version") != WORLD_CHECKPOINT_VERSION:
         raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of version "
-                         f"{snapshot.get('version')!r}; this code reads {node_checkpoint_version()}")
+                         f"{snapshot.get('version')!r}; this code reads {WORLD_CHECKPOINT_VERSION}")
     for name, value in (("seed", args.seed), ("namespace", args.namespace)):
         if snapshot.get(name) != value:
             raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of --{name} "
@@ -86,8 +86,3 @@ def resumed_checkpoint(args, scenario) -> dict:
         raise UsageError(f"--resume {args.resume}: its checkpoint of tick {tick} is of another scenario")
     return snapshot
 
-
-def node_checkpoint_version() -> int:
-    from world.node import WORLD_CHECKPOINT_VERSION
-
-    return WORLD_CHECKPOINT_VERSION
