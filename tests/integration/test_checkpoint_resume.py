@@ -43,12 +43,21 @@ def _run(net, processes, tmp_path, kill_after_tick: int | None = None) -> tuple[
         processes.append(world := net.world(*_world_args(store), "--resume", str(store)))
     assert world.wait(120) == 0, world.stderr.read().decode()[-2000:]
     assert [a.wait(60) for a in agents] == [0] * len(IDS)
-    logs = [a.stderr.read().decode() for a in agents]
-    if resumed_at is not None:   # they had answered past it when the world was killed
-        assert all(f"rolled back at tick {resumed_at}" in log for log in logs), logs
+    if resumed_at is not None:
+        for agent in agents:
+            _assert_rolled_back_iff_it_answered_past(agent.stderr.read().decode(), resumed_at)
     report = json.loads(world.stderr.read().decode().strip().splitlines()[-1])
     report["published_by_key"] = {k.partition("/")[2]: n for k, n in report["published_by_key"].items()}
     return {r: (tables / f"{r}.json").read_bytes() for r in IDS}, report, resumed_at
+
+
+def _assert_rolled_back_iff_it_answered_past(log: str, resumed_at: int) -> None:
+    """An agent that had answered observations past the checkpoint when the world was killed answers them again
+    (more commands than ticks) and must have rolled back; one killed with it at the checkpoint must not."""
+    published = json.loads(log.strip().splitlines()[-1])["published"]
+    commands = next(n for key, n in published.items() if key.endswith("/cmd"))
+    answered_past = commands > round(SIM / 0.1)
+    assert (f"rolled back at tick {resumed_at}" in log) == answered_past, (commands, log)
 
 
 def test_a_world_killed_9_and_resumed_ends_with_the_uninterrupted_runs_state_and_agents_roll_back(
