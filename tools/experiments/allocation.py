@@ -13,12 +13,17 @@ Only "completion_per_min" is required (and read by load_calibration). `vchain ca
 (circuit -> robots -> value): "interference_per_traversal" i(n, m), "slot_value" s(n, m) = r_n - p i(n, m) and
 "marginal_slot_value" (c(n, m) - c(n, m - 1)) r_n; and "values", "punishment", "interference_basis", "verdicts",
 "settings" (see tools/experiments/calibrate.py).
+
+The best static allocation is scored as the analysis scores a run (tools.analysis.states): a delivery weighs 10 on
+the high-value circuit and 1 on every other, so over K circuits the weights are (10, 1, ..., 1) from the most
+valuable circuit down, and a static allocation's score is comparable with a run's weighted deliveries per minute.
 """
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+from tools.analysis.states import PERFORMANCE_WEIGHTS, compositions, value_order
 from world import protocol as wire
 
 NS_PER_S = 1_000_000_000
@@ -153,6 +158,41 @@ def best_static(c: dict[int, dict[int, float]], robots: int, high: int, low: int
     best = max(candidates, key=lambda r: (r["performance"], -r["h"]))
     return {"best": f"{best['h']}:{best['l']}", "performance": best["performance"], "candidates": candidates,
             "missing": missing}
+
+
+def circuit_weights(values) -> tuple[float, ...]:
+    """The weight of a delivery on each circuit, from the most valuable down: the analysis's (10, 1, ..., 1)."""
+    return (PERFORMANCE_WEIGHTS[0],) + (PERFORMANCE_WEIGHTS[1],) * (len(values) - 1)
+
+
+def best_static_over(c: dict[int, dict[int, float]], robots: int, values, weights=None) -> dict:
+    """Exhaustive search over every composition of `robots` into one count per circuit of
+    sum_n weights_n * c(n, m_n); circuits, counts and weights from the most valuable circuit down (value_order).
+
+    weights defaults to circuit_weights(values). "best" and each candidate's "state" are in the h:m:l form of the
+    analysis's states; for two circuits best and performance are best_static's. Allocations needing a c(n, m)
+    that is not in the table are skipped and listed under "missing".
+    """
+    if not values:
+        raise ValueError("no circuit values: the search needs one per circuit")
+    order = value_order(values, len(values))
+    weights = circuit_weights(values) if weights is None else tuple(weights)
+    if len(weights) != len(order):
+        raise ValueError(f"{len(weights)} weights for {len(order)} circuits")
+    candidates, missing = [], []
+    for counts in compositions(robots, len(order)):
+        state = ":".join(map(str, counts))
+        rates = [c.get(n, {}).get(m, 0.0 if m == 0 else None) for n, m in zip(order, counts, strict=True)]
+        if None in rates:
+            missing.append(state)
+            continue
+        candidates.append({"state": state, "counts": list(counts),
+                           "performance": sum(w * r for w, r in zip(weights, rates, strict=True))})
+    # ties go to fewer robots on the more valuable circuits, as best_static's go to fewer on the high-value one
+    best = max(candidates, key=lambda r: (r["performance"], *(-m for m in r["counts"])),
+               default={"state": None, "performance": None})
+    return {"best": best["state"], "performance": best["performance"], "candidates": candidates,
+            "missing": missing, "order": order, "weights": list(weights)}
 
 
 # ---------------------------------------------------------------- allocation over time

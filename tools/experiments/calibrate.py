@@ -9,7 +9,10 @@ traversal with 3 robots on a circuit and about 6 with 4. A service slot is then 
 
 This command runs the static allocations m:(6-m) of six robots, m = 1..5 (so each circuit is measured with 1 to 5
 robots while the rest of the 6-robot group serves the other one), K repeats each with their own seeds, in
-parallel through the engine (tools.experiments.engine), and from each trial's result.json measures after the warm-up:
+parallel through the engine (tools.experiments.engine). With N robots (--robots) over C circuits it runs, for each
+circuit n and m = 1..N-C+1, m robots on n and the other N-m spread as evenly as possible over the other circuits
+(the lower-numbered ones taking what is left over), each allocation once: 1:4:4, 2:4:3, ..., 4:1:4, ... for nine
+robots over three circuits, m:(N-m) for two. From each trial's result.json it measures after the warm-up:
 
     c(n, m)   deliveries per simulated minute on circuit n
     i(n, m)   avoidances per traversal of the robots on circuit n: the sum of their avoidances during the
@@ -18,7 +21,12 @@ parallel through the engine (tools.experiments.engine), and from each trial's re
     s(n, m)   r_n - p i(n, m) (Eq. 2), and the marginal slot value of Eq. 1, (c(n, m) - c(n, m - 1)) v_n with
               c(n, 0) = 0 and v_n = r_n
 
-Cells pool the repeats (ratio estimators: total deliveries / total minutes, total avoidances / total arrivals).
+Cells pool the repeats (ratio estimators: total deliveries / total minutes, total avoidances / total arrivals); over
+three circuits or more a cell (n, m) pools every allocation with m robots on n, however the rest are split.
+Eqs. 3 and 4 are stated over every circuit: Eq. 3 for all x, y; Eq. 4 for the high-value circuit against each of the
+others (a vacancy on it is filled from any other). A check that needs a robot count the allocations cannot put on a
+circuit (m > N-C+1: with 4 robots over 2 circuits, no circuit has 4) is reported N/A, neither PASS nor FAIL.
+
 `--out FILE` writes the calibration JSON that tools.experiments.allocation.load_calibration reads (see its docstring).
 """
 from __future__ import annotations
@@ -32,6 +40,7 @@ from datetime import datetime, UTC
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from tools.errors import InputError
 from tools.experiments import margins
 
 if TYPE_CHECKING:
@@ -56,27 +65,59 @@ class CalibrationOptions:
     resume: bool = False             # keep the trials in trials_dir whose result.json exists
     margins: bool = False            # also measure the learners' decision margins (tools/experiments/margins.py)
     margin_repeats: int = 8          # trials per allocation of the margins
+    robots: int = ROBOTS             # the group size of every static allocation
 
 
 # ---------------------------------------------------------------- the trials
-def allocations(robots: int = ROBOTS) -> list[tuple[int, int]]:
-    """(m on circuit 1, robots - m on circuit 2) for m = 1 .. robots - 1."""
-    return [(m, robots - m) for m in range(1, robots)]
+def most_on_one(robots: int, circuits: int = 2) -> int:
+    """The most robots the allocations put on one circuit: every other circuit keeps at least one."""
+    return robots - (circuits - 1)
+
+
+def allocations(robots: int = ROBOTS, circuits: int = 2) -> list[tuple[int, ...]]:
+    """Robots on circuits 1..circuits: for each circuit n and m = 1..most_on_one, m on n and the rest spread as
+    evenly as possible over the others, each allocation once; (m, robots - m) for m = 1..robots - 1 on two."""
+    out: list[tuple[int, ...]] = []
+    for n in range(circuits):
+        for m in range(1, most_on_one(robots, circuits) + 1):
+            share, extra = divmod(robots - m, circuits - 1)
+            rest = [share + 1] * extra + [share] * (circuits - 1 - extra)
+            counts = (*rest[:n], m, *rest[n:])
+            if counts not in out:
+                out.append(counts)
+    return out
+
+
+def check_group(robots: int, circuits: int, with_margins: bool = False) -> None:
+    """An InputError unless the allocations can run: two circuits or more, a robot for each, and the margins'
+    allocations (tools/experiments/margins.py) are two circuits'."""
+    if circuits < 2:
+        raise InputError(f"calibration needs a scenario with two circuits or more, not {circuits}")
+    if robots < circuits:
+        raise InputError(f"calibrating {circuits} circuits needs at least {circuits} robots (one on each), "
+                         f"not {robots}")
+    if with_margins and circuits != 2:
+        raise InputError(f"the decision margins are measured on two circuits, the scenario has {circuits}")
+
+
+def allocation_name(counts: tuple[int, ...], sep: str = ":") -> str:
+    return sep.join(map(str, counts))
 
 
 def build_specs(sim_seconds: float, warmup_s: float, repeats: int, seed: int, trials_dir: Path,
-                scenario: Path | None, robots: int = ROBOTS) -> list:
+                scenario: Path | None, robots: int = ROBOTS, circuits: int = 2) -> list:
     from tools.experiments.trials import TrialSpec, trial_seed
 
     ids = tuple(f"r{i}" for i in range(robots))
     specs = []
-    for high, low in allocations(robots):
-        group = f"static-{high}-{low}"
+    for counts in allocations(robots, circuits):
+        group = f"static-{allocation_name(counts, '-')}"
+        serving = tuple(n for n, m in enumerate(counts, start=1) for _ in range(m))
         for k in range(repeats):
             specs.append(TrialSpec(
                 experiment="calibrate", group=group, trial=k, seed=trial_seed(seed, f"calibrate:{group}", k),
                 robot_ids=ids, controller="static", sim_seconds=sim_seconds, stable_start=warmup_s,
-                out_dir=Path(trials_dir) / group / f"trial-{k:03d}", circuits=tuple([1] * high + [2] * low),
+                out_dir=Path(trials_dir) / group / f"trial-{k:03d}", circuits=serving,
                 bin_s=max(30.0, min(300.0, sim_seconds / 4)), scenario=scenario))
     return specs
 
@@ -156,16 +197,24 @@ def _missing(table: dict, cells: list[tuple[int, int]], key: str) -> list[str]:
     return [f"{key}({n},{m})" for n, m in cells if _get(table, n, m, key) is None]
 
 
-def verdicts(measured: dict) -> list[dict]:
-    """Eq. 3, Eq. 4 and the 25% checks of i(n, 3) and i(n, 4) against the paper's 4 and 6, as PASS/FAIL lines."""
+def verdicts(measured: dict, robots: int | None = None) -> list[dict]:
+    """Eq. 3, Eq. 4 and the 25% checks of i(n, 3) and i(n, 4) against the paper's 4 and 6, as PASS/FAIL lines.
+
+    Given the group size, a check needing more robots on a circuit than the allocations put there is N/A ("pass"
+    None); without it a cell not measured fails.
+    """
     table, values = measured["table"], measured["values"]
     circuits = list(range(1, len(values) + 1))
     high = 1 + max(range(len(values)), key=lambda k: (values[k], -k))
+    most = most_on_one(robots, len(circuits)) if robots is not None else math.inf
+    beyond = f"not applicable: {robots} robots over {len(circuits)} circuits put at most {most} on one"
     out = []
 
     cells = [(n, m) for m in (4, 3) for n in circuits]
     missing = _missing(table, cells, "s")
-    if missing:
+    if most < 4:
+        out.append({"check": "eq3", "pass": None, "text": f"Eq. 3 s(x,4) < s(y,3) for all x, y: {beyond}"})
+    elif missing:
         out.append({"check": "eq3", "pass": False,
                     "text": f"Eq. 3 s(x,4) < s(y,3) for all x, y: cannot be checked, not measured: "
                             f"{', '.join(missing)}"})
@@ -180,7 +229,9 @@ def verdicts(measured: dict) -> list[dict]:
 
     others = [n for n in circuits if n != high]
     missing = _missing(table, [(n, 3) for n in circuits], "s")
-    if missing:
+    if most < 3:
+        out.append({"check": "eq4", "pass": None, "text": f"Eq. 4 s(low,3) < s(high,3): {beyond}"})
+    elif missing:
         out.append({"check": "eq4", "pass": False,
                     "text": f"Eq. 4 s(low,3) < s(high,3): cannot be checked, not measured: {', '.join(missing)}"})
     else:
@@ -196,6 +247,10 @@ def verdicts(measured: dict) -> list[dict]:
         for n in circuits:
             i = _get(table, n, m, "i")
             name = f"i({n},{m})"
+            if m > most:
+                out.append({"check": name, "pass": None, "paper": paper,
+                            "text": f"{name} within {TOLERANCE:.0%} of the paper's {paper:g}: {beyond}"})
+                continue
             if i is None:
                 out.append({"check": name, "pass": False, "paper": paper,
                             "text": f"{name} within {TOLERANCE:.0%} of the paper's {paper:g}: not measured"})
@@ -206,7 +261,8 @@ def verdicts(measured: dict) -> list[dict]:
                         "text": f"{name} = {i:.2f} avoidances per traversal, {(i - paper) / paper:+.0%} from the "
                                 f"paper's {paper:g} ({'within' if ok else 'outside'} {lo:g}-{hi:g})"})
     for v in out:
-        v["line"] = f"{'PASS' if v['pass'] else 'FAIL'}  {v['text']}"
+        label = "N/A" if v["pass"] is None else "PASS" if v["pass"] else "FAIL"
+        v["line"] = f"{label:<4}  {v['text']}"
     return out
 
 
@@ -215,13 +271,29 @@ def _cell(v: float | None, digits: int = 2) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
+def _allocations_phrase(robots: int, circuits: int) -> str:
+    if circuits == 2:
+        return f"static allocations m:{robots}-m for m = 1..{robots - 1}"
+    return (f"over {circuits} circuits, static allocations with m = 1..{most_on_one(robots, circuits)} robots on "
+            f"one circuit and the rest spread evenly")
+
+
+def _allocations_line(robots: int, circuits: int) -> list[str]:
+    """For three circuits or more, which allocations ran (two circuits' m:N-m say it already)."""
+    if circuits == 2:
+        return []
+    return [f"allocations (robots on circuits {allocation_name(tuple(range(1, circuits + 1)))}): "
+            + ", ".join(allocation_name(a) for a in allocations(robots, circuits))]
+
+
 def format_report(record: dict) -> str:
     table, values, p = record["table"], record["values"], record["punishment"]
     s = record["settings"]
-    ms = list(range(1, s["robots"]))
-    lines = [f"calibration: {s['robots']} robots, static allocations m:{s['robots']}-m for m = 1..{s['robots'] - 1}, "
+    ms = list(range(1, most_on_one(s["robots"], len(values)) + 1))
+    lines = [f"calibration: {s['robots']} robots, {_allocations_phrase(s['robots'], len(values))}, "
              f"{s['repeats']} repeat(s) each ({s['trials']} trials), {s['sim_hours']:g} simulated h per trial, "
              f"measured after a {s['warmup_minutes']:g} min warm-up",
+             *_allocations_line(s["robots"], len(values)),
              f"values r = {', '.join(f'{v:g}' for v in values)}; punishment p = {p:g}; "
              f"interference i(n,m) = avoidances / traversals of the robots on circuit n, {record['basis']}",
              ""]
@@ -263,6 +335,10 @@ def calibration_file(record: dict) -> dict:
         return out
 
     s = record["settings"]
+    robots, circuits = s["robots"], len(record["values"])
+    ran = (f"static allocations m:{robots}-m of {robots} robots (m = 1..{robots - 1})" if circuits == 2 else
+           f"static allocations of {robots} robots over {circuits} circuits (m = 1.."
+           f"{most_on_one(robots, circuits)} on one circuit, the rest spread evenly)")
     return {
         "completion_per_min": column("c", zero=True),
         "interference_per_traversal": column("i"),
@@ -275,8 +351,7 @@ def calibration_file(record: dict) -> dict:
                      for v in record["verdicts"] + record.get("margin_verdicts", [])},
         **({"decision_margins": record["margins"]} if record.get("margins") is not None else {}),
         "settings": s,
-        "source": f"vchain calibrate: static allocations m:{s['robots']}-m of {s['robots']} robots (m = 1.."
-                  f"{s['robots'] - 1}), {s['repeats']} repeat(s), {s['sim_hours']:g} h each, after a "
+        "source": f"vchain calibrate: {ran}, {s['repeats']} repeat(s), {s['sim_hours']:g} h each, after a "
                   f"{s['warmup_minutes']:g} min warm-up; deliveries per simulated minute",
     }
 
@@ -300,8 +375,10 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
     trials_dir = options.trials_dir or Path("runs") / f"calibrate-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     scenario_path = packaged(options.scenario).resolve() if options.scenario is not None else None   # or a name
     scenario = load(scenario_path)
+    circuits = len(scenario.referee.circuit_values)
+    check_group(options.robots, circuits, options.margins)
     specs = build_specs(options.sim_seconds, options.warmup_s, options.repeats, options.seed, trials_dir,
-                        scenario_path)
+                        scenario_path, options.robots, circuits)
     if options.margins:
         specs += margins.build_specs(options.sim_seconds, options.warmup_s, options.margin_repeats, options.seed,
                                      trials_dir, scenario_path)
@@ -319,16 +396,16 @@ def run_calibration(options: CalibrationOptions, engine: Engine) -> dict:
         if options.margins else None
     record = {
         **measured,
-        "settings": {"robots": ROBOTS, "sim_hours": options.sim_seconds / 3600.0,
+        "settings": {"robots": options.robots, "sim_hours": options.sim_seconds / 3600.0,
                      "warmup_minutes": options.warmup_s / 60.0, "repeats": options.repeats, "trials": len(specs),
                      "seed": options.seed, "jobs": engine.jobs,
                      "scenario": None if scenario_path is None else str(scenario_path),
-                     "allocations": [f"{h}:{l}" for h, l in allocations()],
+                     "allocations": [allocation_name(a) for a in allocations(options.robots, circuits)],
                      "margin_repeats": options.margin_repeats if options.margins else 0,
                      "command": command_line(), "code": code,
                      "wall_seconds": round(time.monotonic() - started, 1),
                      "finished": datetime.now(UTC).isoformat(timespec="seconds")},
-        "verdicts": verdicts(measured),
+        "verdicts": verdicts(measured, options.robots),
         "margins": decision,
         "margin_verdicts": margins.verdicts(decision) if decision is not None else [],
         "trials_dir": str(trials_dir),

@@ -16,12 +16,12 @@ import orjson
 
 from robot_agent.agent import actions_of
 from tools.analysis.colours import CIRCUIT_HEX, NO_CIRCUIT_HEX, rgba
-from tools.analysis.states import NS_PER_S, StateTracker
+from tools.analysis.states import NS_PER_S, StateTracker, value_order
 from world import protocol as wire
 from world.protocol.scenario import RobotBody, Scenario, SINK, SOURCE, from_dict
 
 SCENE_UPDATE, LASER_SCAN, FRAME_TRANSFORMS = "foxglove.SceneUpdate", "foxglove.LaserScan", "foxglove.FrameTransforms"
-ROBOT_STATUS, GROUP_STATE = "vchain.RobotStatus", "vchain.GroupState"
+ROBOT_STATUS, GROUP_STATE, GROUP_STATE_K = "vchain.RobotStatus", "vchain.GroupState", "vchain.GroupStateK"
 FOXGLOVE_SCHEMA_DIR = Path(__file__).with_name("foxglove_schemas")
 
 ARENA_TOPIC, SCENE_TOPIC, TF_TOPIC, GROUP_TOPIC = "/arena", "/scene", "/tf", "/group"
@@ -84,6 +84,24 @@ _VCHAIN_SCHEMAS = {
         "required": ["timestamp", "state", "high", "low", "unassigned", "robots", "high_circuit",
                      "performance_per_min", "recent_performance_per_min", "deliveries", "values"],
     },
+}
+# Three circuits or more: the two-circuit message and its counts per circuit. A schema of its own, so that the
+# two-circuit one, which every two-circuit recording carries, stays as it was.
+_VCHAIN_SCHEMAS[GROUP_STATE_K] = {
+    **_VCHAIN_SCHEMAS[GROUP_STATE], "title": GROUP_STATE_K,
+    "description": "The group at each world state over three circuits or more: h:m:l (robots whose last target was "
+                   "on each circuit, from the most valuable down, as vchain analyze counts them) and the weighted "
+                   "delivery rate",
+    "properties": {
+        **_VCHAIN_SCHEMAS[GROUP_STATE]["properties"],
+        "state": {"type": "string", "description": "h:m:l, or 'unassigned'"},
+        "low": {"type": "integer", "description": "robots on every circuit but the high-value one"},
+        "order": {"type": "array", "items": {"type": "integer"},
+                  "description": "the circuits from the most valuable down"},
+        "counts": {"type": "array", "items": {"type": "integer"},
+                   "description": "robots whose last target was on each circuit of order"},
+    },
+    "required": [*_VCHAIN_SCHEMAS[GROUP_STATE]["required"], "order", "counts"],
 }
 
 
@@ -256,7 +274,8 @@ def robot_status(status: wire.AgentStatus, scenario: Scenario | None, epoch_ns: 
 
 
 def group_state(tracker: StateTracker, stamp_ns: int, recent: tuple[int, float] | None, epoch_ns: int) -> dict:
-    """h:l, the high-value circuit and the weighted delivery rate, from analysis's own tracker of the events.
+    """h:l, the high-value circuit and the weighted delivery rate, from analysis's own tracker of the events;
+    over three circuits or more also each circuit's count (GROUP_STATE_K).
 
     `recent` is (stamp_ns, weighted deliveries) of the start of the recent window, None for since the start.
     """
@@ -269,12 +288,22 @@ def group_state(tracker: StateTracker, stamp_ns: int, recent: tuple[int, float] 
     since_start = _per_minute(tracker.weighted, stamp_ns - first_ns)
     start_ns, start_weighted = recent if recent is not None else (first_ns, 0.0)
     summary = tracker.summary
-    return {"timestamp": time_of(stamp_ns, epoch_ns), "state": tracker.state_key(), "high": high,
-            "low": len(present) - high - unassigned, "unassigned": unassigned, "robots": len(present),
-            "high_circuit": high_circuit, "performance_per_min": since_start,
-            "recent_performance_per_min": _per_minute(tracker.weighted - start_weighted, stamp_ns - start_ns),
-            "deliveries": {f"circuit{c}": float(n) for c, n in sorted(summary.deliveries.items())},
-            "values": {f"circuit{i + 1}": float(v) for i, v in enumerate(tracker.values)}}
+    message = {"timestamp": time_of(stamp_ns, epoch_ns), "state": tracker.state_key(), "high": high,
+               "low": len(present) - high - unassigned, "unassigned": unassigned, "robots": len(present),
+               "high_circuit": high_circuit, "performance_per_min": since_start,
+               "recent_performance_per_min": _per_minute(tracker.weighted - start_weighted, stamp_ns - start_ns),
+               "deliveries": {f"circuit{c}": float(n) for c, n in sorted(summary.deliveries.items())},
+               "values": {f"circuit{i + 1}": float(v) for i, v in enumerate(tracker.values)}}
+    if group_schema(tracker) == GROUP_STATE_K:
+        order = value_order(tracker.values, len(tracker.values))
+        message["order"] = order
+        message["counts"] = [sum(1 for c in circuits if c == circuit) for circuit in order]
+    return message
+
+
+def group_schema(tracker: StateTracker) -> str:
+    """The schema of the tracker's group state: GROUP_STATE_K once it knows of three circuits or more."""
+    return GROUP_STATE_K if len(tracker.values) > 2 else GROUP_STATE
 
 
 def _per_minute(weighted: float, span_ns: int) -> float:
@@ -396,7 +425,7 @@ class FoxgloveChannels:
         body = self.scenario.robot if self.scenario is not None else RobotBody()
         out.append(self._out(SCENE_TOPIC, SCENE_UPDATE, stamp, robots_update(
             state, dict(self.tracker.last_circuit), self._behaviours(present), gone, body, self.epoch_ns)))
-        out.append(self._out(GROUP_TOPIC, GROUP_STATE, stamp,
+        out.append(self._out(GROUP_TOPIC, group_schema(self.tracker), stamp,
                              group_state(self.tracker, stamp, self._recent_start(stamp), self.epoch_ns)))
         return out
 

@@ -220,3 +220,51 @@ def test_a_circuit_has_the_same_colour_in_foxglove_as_in_the_pngs():
     for circuit in range(1, 8):
         assert foxglove.circuit_colour(circuit) == pytest.approx(to_rgba(render.circuit_colour(circuit))), circuit
     assert foxglove.circuit_colour(None) == pytest.approx(to_rgba(render.NO_CIRCUIT_COLOUR))
+
+
+# ---------------------------------------------------------------- three circuits
+def three_circuit_arrival(stamp_s: float, robot: str, circuit: int, delivery: bool) -> tuple[str, bytes]:
+    target = 2 * (circuit - 1) + int(delivery)   # three-circuits.toml: source 2n - 2, sink 2n - 1
+    return KEYS.event("arrival"), wire.encode(wire.ArrivalEvent(int(stamp_s * 1e9), robot, target, circuit, delivery,
+                                                               1.0))
+
+
+def test_the_group_over_three_circuits_counts_each_circuit_from_the_most_valuable_down():
+    from world.protocol.scenario import load
+
+    values = (14.0, 17.0, 15.5)   # circuit 2 the most valuable, then 3, then 1
+    robots = ("r0", "r1", "r2", "r3", "r4")
+    channels = FoxgloveChannels(RECORDING_EPOCH_NS)
+    stream = [(KEYS.config, world_config_payload(load("three-circuits"))),
+              (KEYS.event("values"), wire.encode(wire.ValuesEvent(0, values))), *map(join, robots),
+              three_circuit_arrival(1.0, "r0", 2, False), three_circuit_arrival(1.1, "r1", 2, False),
+              three_circuit_arrival(1.2, "r2", 3, False), three_circuit_arrival(1.3, "r3", 1, False),
+              three_circuit_arrival(2.0, "r0", 2, True),
+              (KEYS.state, wire.encode(wire.WorldState(int(2.5e9), 25, robots, tuple((1.0, 1.0, 0.0) for _ in robots),
+                                                       (False,) * 5, (-1,) * 5, values))),
+              three_circuit_arrival(3.0, "r4", 1, False), three_circuit_arrival(3.5, "r1", 3, True),
+              (KEYS.state, wire.encode(wire.WorldState(int(4e9), 40, robots, tuple((1.0, 1.0, 0.0) for _ in robots),
+                                                       (False,) * 5, (-1,) * 5, values)))]
+    out = [m for key, payload in stream for m in channels.feed(key, payload)]
+    first, second = [m for m in out if m.topic == "/group"]
+    assert first.schema == second.schema == foxglove.GROUP_STATE_K
+    # r4 has reached no target yet: unassigned, but the circuits' counts are there
+    assert first.message["state"] == "unassigned" and first.message["unassigned"] == 1
+    assert (first.message["order"], first.message["counts"]) == ([2, 3, 1], [2, 1, 1])
+    assert (first.message["high"], first.message["low"], first.message["high_circuit"]) == (2, 2, 2)
+    # r4 on circuit 1, r1 moved to circuit 3: 1 robot on circuit 2, 2 on 3, 2 on 1
+    assert second.message["state"] == "1:2:2" and second.message["counts"] == [1, 2, 2]
+    assert (second.message["high"], second.message["low"], second.message["unassigned"]) == (1, 4, 0)
+    assert second.message["deliveries"] == {"circuit2": 1.0, "circuit3": 1.0}
+    assert second.message["performance_per_min"] == pytest.approx((10.0 + 1.0) / (4.0 / 60.0))   # 10 high, 1 other
+    check = validator(foxglove.GROUP_STATE_K)
+    check.validate(json.loads(to_json_bytes(second.message)))
+    with pytest.raises(jsonschema.ValidationError):
+        check.validate({k: v for k, v in second.message.items() if k != "counts"})
+
+
+def test_the_two_circuit_group_state_and_its_schema_stay_without_counts(produced):
+    group = [m for m in produced if m.topic == "/group"]
+    assert {m.schema for m in group} == {foxglove.GROUP_STATE}
+    assert all("counts" not in m.message and "order" not in m.message for m in group)
+    assert "counts" not in schema(foxglove.GROUP_STATE)["properties"]

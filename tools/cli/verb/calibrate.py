@@ -7,18 +7,20 @@ from pathlib import Path
 
 from tools.cli.args import (UsageError, add_engine_options, engine_settings, load_scenario, non_negative_float,
                             positive_float, positive_int)
-from tools.experiments.calibrate import ROBOTS, CalibrationOptions, print_calibration, run_calibration
+from tools.experiments import margins
+from tools.experiments.calibrate import ROBOTS, CalibrationOptions, check_group, print_calibration, run_calibration
 from tools.experiments.engine import Engine
 
 HELP = "measure c(n, m), interference i(n, m) and slot values; check Eqs. 3 and 4"
 DESCRIPTION = (
     "Run the static allocations m:6-m of six robots (m = 1..5), --repeats times each, in parallel (on local "
-    "Dask worker processes, or on a Dask cluster's with --scheduler), and "
+    "Dask worker processes, or on a Dask cluster's with --scheduler); with --robots N over the scenario's C "
+    "circuits, m = 1..N-C+1 robots on each circuit in turn and the rest spread evenly over the others. Then "
     "measure per circuit n and robot count m after the warm-up: deliveries per minute c(n, m), avoidances per "
     "traversal i(n, m), the slot value s(n, m) = r_n - p i(n, m) (Eq. 2) and the marginal slot value (c(n, m) - "
     "c(n, m-1)) r_n (Eq. 1). Prints the table and PASS/FAIL for Eq. 3, Eq. 4 and i(n, 3), i(n, 4) within 25% of "
-    "the paper's 4 and 6; --out writes the calibration file that `vchain experiment ... --calibration FILE` "
-    "reads.")
+    "the paper's 4 and 6 (N/A when no allocation puts 3 or 4 robots on a circuit); --out writes the calibration "
+    "file that `vchain experiment ... --calibration FILE` reads.")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup-minutes", type=non_negative_float, default=5.0, metavar="W",
                         help="simulated minutes at the start of each trial left out of c and i (default: "
                              "%(default)g)")
+    parser.add_argument("--robots", type=positive_int, default=ROBOTS, metavar="N",
+                        help="robots in every static allocation, at least one per circuit (default: %(default)s)")
     parser.add_argument("--repeats", type=positive_int, default=2, metavar="K",
                         help="trials per allocation, each with its own seed (default: %(default)s)")
     add_engine_options(parser)
@@ -73,10 +77,11 @@ def _validate(args) -> tuple[float, float]:
         raise UsageError(f"--trials-dir {args.trials_dir} is a file, not a directory")
     args.values = None
     scenario = load_scenario(args)   # a bad scenario is a UsageError naming the field
-    if scenario.circuits != 2:
-        raise UsageError(f"calibration needs a scenario with two circuits, {args.scenario} has {scenario.circuits}")
-    if len(scenario.start_poses) < ROBOTS:
-        raise UsageError(f"calibration needs start poses for {ROBOTS} robots, {args.scenario} has "
+    check_group(args.robots, scenario.circuits, args.margins)
+    robots = max(args.robots, *(sum(a) for a in margins.ALLOCATIONS)) if args.margins else args.robots
+    if len(scenario.start_poses) < robots:
+        named = args.scenario if args.scenario is not None else "the paper's scenario"
+        raise UsageError(f"calibration needs start poses for {robots} robots, {named} has "
                          f"{len(scenario.start_poses)}")
     return sim_seconds, warmup_s
 
@@ -85,7 +90,8 @@ def main(args) -> int:
     sim_seconds, warmup_s = _validate(args)
     options = CalibrationOptions(sim_seconds=sim_seconds, warmup_s=warmup_s, repeats=args.repeats, seed=args.seed,
                                  trials_dir=args.trials_dir, scenario=args.scenario, out=args.out,
-                                 resume=args.resume, margins=args.margins, margin_repeats=args.margin_repeats)
+                                 resume=args.resume, margins=args.margins, margin_repeats=args.margin_repeats,
+                                 robots=args.robots)
     with Engine(**engine_settings(args)) as engine:
         record = run_calibration(options, engine)
     return print_calibration(record, as_json=args.json, out=args.out)
