@@ -64,6 +64,10 @@ class ChainReport:
     min_stay: int = MIN_STAY
     window_s: float | None = None
 
+    def every_move(self) -> list[Move]:
+        """Every move of the run, after a disruption or not, in time order."""
+        return sorted([m for d in self.disruptions for m in d.moves] + self.other_moves, key=lambda m: m.t)
+
     def to_json(self) -> dict:
         return {"min_stay": self.min_stay, "window_s": self.window_s,
                 "disruptions": [d.to_json() for d in self.disruptions],

@@ -104,6 +104,11 @@ def allocation_name(counts: tuple[int, ...], sep: str = ":") -> str:
     return sep.join(map(str, counts))
 
 
+def robot_circuits(counts: tuple[int, ...]) -> tuple[int, ...]:
+    """Each robot's circuit, in robot order, for an allocation of counts on circuits 1, 2, ...: (1, 1, 2) for 2:1."""
+    return tuple(n for n, m in enumerate(counts, start=1) for _ in range(m))
+
+
 def build_specs(sim_seconds: float, warmup_s: float, repeats: int, seed: int, trials_dir: Path,
                 scenario: Path | None, robots: int = ROBOTS, circuits: int = 2) -> list:
     from tools.experiments.trials import TrialSpec, trial_seed
@@ -112,7 +117,7 @@ def build_specs(sim_seconds: float, warmup_s: float, repeats: int, seed: int, tr
     specs = []
     for counts in allocations(robots, circuits):
         group = f"static-{allocation_name(counts, '-')}"
-        serving = tuple(n for n, m in enumerate(counts, start=1) for _ in range(m))
+        serving = robot_circuits(counts)
         for k in range(repeats):
             specs.append(TrialSpec(
                 experiment="calibrate", group=group, trial=k, seed=trial_seed(seed, f"calibrate:{group}", k),

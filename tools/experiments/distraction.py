@@ -70,8 +70,7 @@ def absences(events: list, window_s: float) -> list[Absence]:
 
 
 def _all_moves(events: list) -> list[Move]:
-    report = vacancy_chain_moves(events)
-    return sorted([m for d in report.disruptions for m in d.moves] + report.other_moves, key=lambda m: m.t)
+    return vacancy_chain_moves(events).every_move()
 
 
 def _follow(a: Absence, moves: list[Move], arrivals: list[tuple[float, int]], window_s: float, end: float) -> None:

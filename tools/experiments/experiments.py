@@ -140,8 +140,9 @@ def choose_removal(result: dict, which: str, rng: np.random.Generator) -> tuple[
     if candidates:
         return str(rng.choice(candidates)), f"dedicated to the {which}-value circuit (chosen at random among " \
                                             f"{len(candidates)})"
-    margin = {r: dedicated[r]["q_source"][str(target)] - dedicated[r]["q_source"][str(high if target == low else low)]
-              for r in ids}
+    # over three circuits or more, against the best of the others
+    margin = {r: dedicated[r]["q_source"][str(target)] - max(v for c, v in dedicated[r]["q_source"].items()
+                                                             if c != str(target)) for r in ids}
     best = max(ids, key=lambda r: (margin[r], -ids.index(r)))
     return best, f"no robot was dedicated to the {which}-value circuit; removed the one whose Q prefers it most"
 

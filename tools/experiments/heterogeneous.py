@@ -331,14 +331,20 @@ def build_section(out: Path, alpha: float = stats.ALPHA) -> Path | None:
     agg = aggregate(out, alpha)
     if agg is None:
         return None
-    root = out / NAME
+    return write_section(out, NAME, agg, {"completion_per_mix_per_min": agg["calibration"],
+                                          "best_static": agg["best_static"]},
+                         lambda path: figure(path, agg), section_lines(agg))
+
+
+def write_section(out: Path, name: str, agg: dict, calibration: dict, draw, lines: list[str]) -> Path:
+    """OUT/<name>/aggregate.json, calibration.json and section.md, and the figure OUT/figures/<name>.png."""
+    root = out / name
     (root / "aggregate.json").write_text(json.dumps(agg, indent=1, default=str))
-    (root / "calibration.json").write_text(json.dumps(
-        {"completion_per_mix_per_min": agg["calibration"], "best_static": agg["best_static"]}, indent=1))
+    (root / "calibration.json").write_text(json.dumps(calibration, indent=1))
     (out / "figures").mkdir(exist_ok=True)
-    figure(out / "figures" / f"{NAME}.png", agg)
+    draw(out / "figures" / f"{name}.png")
     path = root / SECTION_FILE
-    path.write_text("\n".join(section_lines(agg)) + "\n")
+    path.write_text("\n".join(lines) + "\n")
     return path
 
 

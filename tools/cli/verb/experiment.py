@@ -13,6 +13,7 @@ from tools.experiments.engine import Engine
 from tools.experiments.experiments import NAMES, PHASES, TIME_SCALES, ExperimentOptions, run_experiment
 
 HETEROGENEOUS = "heterogeneous"   # beyond the paper: tools/experiments/heterogeneous.py
+THREE_CIRCUITS = "three-circuits"  # beyond the paper: tools/experiments/three_circuits.py
 
 HELP = "the paper's experiments (6.1-6.4) in parallel, with report"
 DESCRIPTION = ("Run the paper's experiments as batches of trials in parallel (on local Dask worker processes, or on "
@@ -45,13 +46,17 @@ def hours_to_scale(text: str) -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("name", choices=(*NAMES, HETEROGENEOUS), metavar="NAME",
+    parser.add_argument("name", choices=(*NAMES, HETEROGENEOUS, THREE_CIRCUITS), metavar="NAME",
                         help="initial (6.1), vacancy (6.2), no-vacancy (6.3), swap (6.4), all (the four in "
                              "order, each from the Q-tables of the one before), calibrate (every static "
                              "allocation of 6 and 5 robots, for c(n, m) and the best static line), "
                              "heterogeneous (fast and slow robots, the scenario 'heterogeneous' unless --scenario: "
                              "calibration by mix of kinds, learning against random and the best static, a "
-                             "breakdown of each kind), or distraction (robots distracted at random, from "
+                             "breakdown of each kind), three-circuits (nine robots over three circuits, the "
+                             "scenario 'three-circuits' unless --scenario: calibration of c(n, m) on each circuit, "
+                             "learning against random and the best static allocation, then a high-value robot's "
+                             "breakdown and the vacancy chain through the middle circuit; trials of 2, 5 and 7.5 "
+                             "simulated h at --time-scale 1), or distraction (robots distracted at random, from "
                              "initial's Q-tables)")
     parser.add_argument("--trials", type=positive_int, default=20, help="trials per group (default: %(default)s)")
     add_engine_options(parser)
@@ -114,10 +119,13 @@ def main(args) -> int:
 
 
 def runner(name: str):
-    """The experiment's entry point; the heterogeneous one (scipy, matplotlib) is imported only when it runs."""
+    """The experiment's entry point; those beyond the paper (scipy, matplotlib) are imported only when they run."""
     if name == HETEROGENEOUS:
         from tools.experiments.heterogeneous import run_heterogeneous
         return run_heterogeneous
+    if name == THREE_CIRCUITS:
+        from tools.experiments.three_circuits import run_three_circuits
+        return run_three_circuits
     return run_experiment
 
 
