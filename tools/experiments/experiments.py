@@ -218,16 +218,26 @@ def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[
             "started": datetime.now(UTC).isoformat(timespec="seconds"), "machine": machine(),
             "code": code_fingerprint(), "removals": notes["removals"], "alpha": options.alpha}
     (options.out / phase.name).mkdir(parents=True, exist_ok=True)
+    earlier = earlier_wall_seconds(options.out / phase.name / "experiment.json") if options.resume else 0.0
     try:
         results = engine.run(specs, desc=f"{phase.name} ({phase.section})", resume=options.resume)
     except ResumeMismatch as exc:
         raise InputError(str(exc)) from None
-    meta["wall_seconds"] = time.monotonic() - started
+    meta["wall_seconds"] = earlier + time.monotonic() - started
     meta["failures"] = len(failures(results))
     (options.out / phase.name / "experiment.json").write_text(json.dumps(meta, indent=1))
     if phase.name == "calibrate":
         write_calibration(options.out, results)
     return results
+
+
+def earlier_wall_seconds(meta_path: Path) -> float:
+    """The wall time the phase's earlier sittings took (0 without a readable record): a resumed phase reports
+    its whole time, not the last sitting's."""
+    try:
+        return float(json.loads(meta_path.read_text()).get("wall_seconds") or 0.0)
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0.0
 
 
 def write_calibration(out: Path, results: list[dict]) -> None:

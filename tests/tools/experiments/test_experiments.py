@@ -81,11 +81,13 @@ def test_all_phases_chain_their_q_tables(tmp_path):
     report = (out / "report.md").read_text()
     for section in ("6.1", "6.2", "6.3", "6.4"):
         assert f"## {section} " in report
-    # resume runs nothing again
+    # resume runs nothing again, and the phase keeps the wall time of its first sitting
     stamp = (out / "swap" / "vc" / "trial-000" / "result.json").stat().st_mtime_ns
+    first_wall = json.loads((out / "swap" / "experiment.json").read_text())["wall_seconds"]
     again = vchain("experiment", "swap", "--trials", "2", "--time-scale", "tiny", "--out", str(out), "--resume")
     assert again.returncode == 0
     assert (out / "swap" / "vc" / "trial-000" / "result.json").stat().st_mtime_ns == stamp
+    assert first_wall <= json.loads((out / "swap" / "experiment.json").read_text())["wall_seconds"] < first_wall + 30
 
 
 def test_vacancy_without_initials_q_tables_exits_2(tmp_path):
