@@ -376,6 +376,8 @@ class FoxgloveChannels:
     def _on_config(self, key: str, payload: bytes) -> list[FoxgloveMessage]:
         config = wire.decode(payload, wire.WorldConfig)
         self.scenario, self.values = from_dict(config.scenario), tuple(config.values)
+        if not self.tracker.values:   # a viewer that joined after the values event: the config has them
+            self.tracker.values = self.values
         return self._arena(self._stamp_ns)
 
     def _on_values(self, key: str, payload: bytes) -> list[FoxgloveMessage]:

@@ -268,3 +268,18 @@ def test_the_two_circuit_group_state_and_its_schema_stay_without_counts(produced
     assert {m.schema for m in group} == {foxglove.GROUP_STATE}
     assert all("counts" not in m.message and "order" not in m.message for m in group)
     assert "counts" not in schema(foxglove.GROUP_STATE)["properties"]
+
+
+def test_a_viewer_that_joins_after_the_values_event_takes_the_circuits_from_the_config():
+    from world.protocol.scenario import load
+
+    robots = ("r0", "r1", "r2")
+    channels = FoxgloveChannels(RECORDING_EPOCH_NS)
+    stream = [(KEYS.config, world_config_payload(load("three-circuits"))),   # values 17, 15.5, 14; no values event
+              three_circuit_arrival(1.0, "r0", 3, False), three_circuit_arrival(1.1, "r1", 1, False),
+              three_circuit_arrival(1.2, "r2", 3, False),
+              (KEYS.state, wire.encode(wire.WorldState(int(2e9), 20, robots, tuple((1.0, 1.0, 0.0) for _ in robots),
+                                                       (False,) * 3, (-1,) * 3, (17.0, 15.5, 14.0))))]
+    group = [m for key, payload in stream for m in channels.feed(key, payload) if m.topic == "/group"]
+    assert [m.schema for m in group] == [foxglove.GROUP_STATE_K]
+    assert group[0].message["state"] == "1:0:2" and group[0].message["counts"] == [1, 0, 2]
