@@ -84,18 +84,10 @@ def value_rank(circuit: int, values) -> str:
     return "high" if circuit == order[0] else "low" if circuit == order[-1] else "middle"
 
 
-def hl_state(circuits, high: int) -> str | None:
-    """The group's h:l state from each present robot's last circuit; None while there is no robot or some robot
-    has reached no target yet (its circuit None or 0)."""
-    if not circuits or not all(circuits):
-        return None
-    h = sum(1 for c in circuits if c == high)
-    return f"{h}:{len(circuits) - h}"
-
-
 def composition_state(circuits, order: list[int]) -> str | None:
     """The group's state over any number of circuits: how many present robots last served each circuit of `order`
-    (value_order), joined by ':'; for two circuits the paper's h:l. None as for hl_state."""
+    (value_order), joined by ':'; for two circuits the paper's h:l. None while there is no robot or some robot has
+    reached no target yet (its circuit None or 0)."""
     if not circuits or not all(circuits):
         return None
     return ":".join(str(sum(1 for c in circuits if c == circuit)) for circuit in order)

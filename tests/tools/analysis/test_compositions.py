@@ -6,8 +6,7 @@ import math
 
 from hypothesis import given, strategies as st
 
-from tools.analysis.states import (composition_state, compositions, format_table, hl_state, state_order, summarize,
-                                   value_order)
+from tools.analysis.states import composition_state, compositions, format_table, state_order, summarize, value_order
 from tools.experiments.stats import equation5, multinomial_t
 from world import protocol as wire
 
@@ -27,6 +26,12 @@ def test_three_circuits_count_each_circuit_from_the_most_valuable_down():
     t = multinomial_t(9, 3)
     assert len(t) == math.comb(11, 2) and math.isclose(sum(t.values()), 100.0)
     assert math.isclose(t["3:3:3"], 100.0 * 1680 / 3 ** 9)   # 9! / (3! 3! 3!) of 19683
+
+
+def hl_state(circuits, high: int) -> str:
+    """The paper's h:l, counted directly: robots on the high-value circuit, then the rest."""
+    h = sum(1 for c in circuits if c == high)
+    return f"{h}:{len(circuits) - h}"
 
 
 @given(st.lists(st.integers(1, 2), min_size=1, max_size=12), st.sampled_from([(17.0, 14.0), (14.0, 17.0)]))
