@@ -184,6 +184,13 @@ def summarize(events, start_s: float = 0.0, end_s: float | None = None, bin_s: f
     return tracker.finish()
 
 
+def shares_by_window(events, state: str, bin_s: float, bins: int) -> list[float | None]:
+    """Summary.state_shares() of `state` in each of `bins` windows of bin_s simulated seconds from 0; None for a
+    window in which the robots never all had a target."""
+    shares = [summarize(events, k * bin_s, (k + 1) * bin_s).state_shares() for k in range(bins)]
+    return [window.get(state, 0.0) if window else None for window in shares]
+
+
 def format_table(summary: Summary, disruptions: bool = True) -> str:
     """The summary as text; `disruptions` adds a line per removal and value change."""
     lines = [f"simulated time: {summary.duration_s / 3600:.2f} h, robots: {', '.join(summary.robots) or '-'}", ""]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from datetime import datetime, UTC
 from pathlib import Path
@@ -16,7 +17,8 @@ import numpy as np
 from tools.experiments import distraction, stats
 from tools.experiments.allocation import (best_static, circuit_segments, completion_table, count_on, lasting_moves,
                                           load_calibration, merge_tables, table_to_json)
-from tools.experiments.trials import ERROR_FILE, load_result
+from tools.analysis.states import shares_by_window
+from tools.experiments.trials import ERROR_FILE, load_events, load_result
 
 ORDER = ("initial", "vacancy", "no-vacancy", "swap", "distraction", "calibrate")
 SECTIONS = {"initial": "6.1", "vacancy": "6.2", "no-vacancy": "6.3", "swap": "6.4", "distraction": "ext.",
@@ -99,6 +101,29 @@ def timeline(results: list[dict], scale: float) -> list[dict]:
             "first_lasting_onto_high": onto_high[0] if onto_high else None,
             "lasting_moves": moves, "window_s": window})
     return rows
+
+
+def filling(out: Path, exp: str, results: list[dict], rows: list[dict], scale: float) -> dict:
+    """How the learners' time in the state the paper predicts after the disruption (h:l with h = half the robots,
+    rounded up) grows, hour by hour of the trial (an hour at the trial's time scale), averaged over the trials
+    whose vacancy was filled, stayed open, or never opened (the timeline's dedication counts)."""
+    robots = len(results[0]["spec"]["robot_ids"])
+    h = (robots + 1) // 2
+    bin_s = 3600.0 * scale
+    bins = max(1, math.ceil(results[0]["whole"]["duration_s"] / bin_s - 1e-9))
+    kinds: dict[str, list] = {}
+    for result, row in zip(results, rows, strict=True):
+        kind = ("no vacancy" if row["dedicated_high_start"] >= h else
+                "filled" if row["dedicated_high_end"] > row["dedicated_high_start"] else "open")
+        events = load_events(out / exp / "vc" / f"trial-{result['spec']['trial']:03d}")
+        kinds.setdefault(kind, []).append(shares_by_window(events, f"{h}:{robots - h}", bin_s, bins))
+    return {"state": f"{h}:{robots - h}", "bin_s": bin_s, "bins": bins,
+            "kinds": {k: {"n": len(v), "mean": [_mean_of(column) for column in zip(*v)]} for k, v in kinds.items()}}
+
+
+def _mean_of(values) -> float | None:
+    known = [v for v in values if v is not None]
+    return sum(known) / len(known) if known else None
 
 
 def policy_counts(results: list[dict]) -> dict:
@@ -467,6 +492,7 @@ def build(out: Path, alpha: float = stats.ALPHA) -> Path:
         figure_states(figures / f"{exp}-states.png", exp, agg, scale)
         figure_performance(figures / f"{exp}-performance.png", exp, data, agg, m)
         if agg.get("timeline"):
+            agg["filling"] = filling(out, exp, data[exp]["vc"], agg["timeline"], scale)
             figure_timeline(figures / f"{exp}-timeline.png", exp, data[exp]["vc"][0], agg["timeline"][0], m)
     record = {"generated": datetime.now(UTC).isoformat(timespec="seconds"),
               "completion_per_min": table_to_json(c), "completion_source": c_source, "completion_origin": c_origin,
@@ -491,6 +517,21 @@ def _json_default(o):
     if isinstance(o, (np.floating,)):
         return float(o)
     return str(o)
+
+
+def _filling_lines(fill: dict | None) -> list[str]:
+    if not fill:
+        return []
+    span = "hour" if fill["bin_s"] == 3600.0 else f"{_f(fill['bin_s'] / 60, 1)} simulated min"
+    L = [f"Time in {fill['state']} by {span} of the trial (% of the time every robot had a target; mean over the "
+         f"trials of each kind):", "",
+         "| trials | n | " + " | ".join(str(k + 1) for k in range(fill["bins"])) + " |",
+         "|---|---|" + "---|" * fill["bins"]]
+    for kind in ("filled", "open", "no vacancy"):
+        row = fill["kinds"].get(kind)
+        if row:
+            L.append(f"| {kind} | {row['n']} | " + " | ".join(_f(v, 0) for v in row["mean"]) + " |")
+    return L + [""]
 
 
 def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_source: str, c_origin: dict) -> str:
@@ -611,8 +652,9 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
                          f"{len(r['lasting_moves'])} |")
             filled = sum(1 for r in rows if r["dedicated_high_end"] > r["dedicated_high_start"])
             L += ["", f"In {filled} of {len(rows)} trials more robots were dedicated to the high-value circuit at "
-                  f"the end than at the start (a vacancy filled).", "",
-                  f"![timeline](figures/{exp}-timeline.png)", ""]
+                  f"the end than at the start (a vacancy filled).", ""]
+            L += _filling_lines(agg.get("filling"))
+            L += [f"![timeline](figures/{exp}-timeline.png)", ""]
         if agg.get("distraction"):
             L += [""] + distraction.report_lines(agg["distraction"])
         L.append("")

@@ -81,6 +81,10 @@ def test_all_phases_chain_their_q_tables(tmp_path):
     report = (out / "report.md").read_text()
     for section in ("6.1", "6.2", "6.3", "6.4"):
         assert f"## {section} " in report
+    fill = json.loads((out / "aggregate.json").read_text())["experiments"]["vacancy"]["filling"]
+    assert fill["state"] == "3:2" and fill["bins"] == 8 and sum(k["n"] for k in fill["kinds"].values()) == 2
+    assert all(len(k["mean"]) == 8 for k in fill["kinds"].values())
+    assert report.count("Time in 3:2 by") == 3   # after each disruption: 6.2, 6.3 and 6.4
     # resume runs nothing again, and the phase keeps the wall time of its first sitting
     stamp = (out / "swap" / "vc" / "trial-000" / "result.json").stat().st_mtime_ns
     first_wall = json.loads((out / "swap" / "experiment.json").read_text())["wall_seconds"]
