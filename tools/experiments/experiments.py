@@ -30,6 +30,7 @@ from tools.errors import InputError
 from tools.experiments import distraction
 from tools.experiments.provenance import code_fingerprint
 from tools.experiments.trials import ResumeMismatch, TrialSpec, failures, load_result, trial_seed
+from world.protocol.scenario import Scenario, ScenarioError, load
 
 if TYPE_CHECKING:
     from tools.experiments.engine import Engine
@@ -195,6 +196,16 @@ def build_specs(phase: Phase, options: ExperimentOptions) -> tuple[list[TrialSpe
 
 
 # ---------------------------------------------------------------- running
+def checked_scenario(options: ExperimentOptions, robot_ids) -> Scenario:
+    """The scenario of --scenario (the paper's without), checked to have start poses for robot_ids."""
+    try:
+        scenario = load(options.scenario)
+        scenario.check_robots(list(robot_ids))
+    except ScenarioError as exc:
+        raise InputError(f"--scenario: {exc}") from None
+    return scenario
+
+
 def machine() -> dict:
     return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
             "processor": platform.processor() or platform.machine()}

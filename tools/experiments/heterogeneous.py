@@ -25,10 +25,10 @@ from scipy import stats as st
 from tools.errors import InputError
 from tools.experiments import report, stats
 from tools.experiments.allocation import circuit_segments, share_on
-from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, durations, run_phases,
-                                           source_trials)
+from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, checked_scenario, durations,
+                                           run_phases, source_trials)
 from tools.experiments.trials import load_result, trial_seed
-from world.protocol.scenario import ScenarioError, load, scenario_path
+from world.protocol.scenario import load, scenario_path
 
 if TYPE_CHECKING:
     from tools.experiments.engine import Engine
@@ -50,11 +50,7 @@ def kind_names(kinds: dict[str, str]) -> list[str]:
 
 def the_scenario(options: ExperimentOptions):
     """The scenario of the trials, checked to have at least two kinds among the six robots."""
-    try:
-        scenario = load(options.scenario)
-        scenario.check_robots(list(IDS))
-    except ScenarioError as exc:
-        raise InputError(f"--scenario: {exc}") from None
+    scenario = checked_scenario(options, IDS)
     if len(kind_names(kinds_of(scenario))) < 2:
         raise InputError(f"--scenario {options.scenario}: the heterogeneous experiment needs robot kinds "
                          f"([[robot_kinds]]) that give r0 to r5 at least two kinds")

@@ -28,11 +28,12 @@ from tools.analysis.states import NS_PER_S, composition_state, state_order, valu
 from tools.errors import InputError
 from tools.experiments import calibrate, report, stats
 from tools.experiments.allocation import best_static_over, circuit_segments
-from tools.experiments.experiments import ExperimentOptions, Phase, _say_failures, _spec, durations, run_phases
+from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, checked_scenario, durations,
+                                           run_phases)
 from tools.experiments.heterogeneous import _test, fisher, write_section
 from tools.experiments.trials import load_events, load_result
 from world import protocol as wire
-from world.protocol.scenario import ScenarioError, load, scenario_path
+from world.protocol.scenario import load, scenario_path
 
 if TYPE_CHECKING:
     from tools.experiments.engine import Engine
@@ -52,11 +53,7 @@ KEEP_S = 3600.0
 # ---------------------------------------------------------------- the world
 def the_scenario(options: ExperimentOptions):
     """The scenario of the trials, checked to have three circuits or more and start poses for nine robots."""
-    try:
-        scenario = load(options.scenario)
-        scenario.check_robots(list(IDS))
-    except ScenarioError as exc:
-        raise InputError(f"--scenario: {exc}") from None
+    scenario = checked_scenario(options, IDS)
     if len(scenario.referee.circuit_values) < 3:
         raise InputError(f"--scenario {options.scenario}: the {NAME} experiment needs three circuits or more, it "
                          f"has {len(scenario.referee.circuit_values)}")
