@@ -206,6 +206,16 @@ def checked_scenario(options: ExperimentOptions, robot_ids) -> Scenario:
     return scenario
 
 
+def initial_phase_meta(out: Path, name: str) -> tuple[dict, Scenario] | None:
+    """An experiment's initial-phase record (OUT/<name>/initial/experiment.json) and the scenario it names; None
+    before that phase has run."""
+    meta_path = out / name / "initial" / "experiment.json"
+    if not meta_path.is_file():
+        return None
+    meta = json.loads(meta_path.read_text())
+    return meta, load(meta["scenario"])
+
+
 def machine() -> dict:
     return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
             "processor": platform.processor() or platform.machine()}

@@ -26,9 +26,9 @@ from tools.errors import InputError
 from tools.experiments import report, stats
 from tools.experiments.allocation import circuit_segments, share_on
 from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, checked_scenario, durations,
-                                           run_phases, source_trials)
+                                           initial_phase_meta, run_phases, source_trials)
 from tools.experiments.trials import load_result, trial_seed
-from world.protocol.scenario import load, scenario_path
+from world.protocol.scenario import scenario_path
 
 if TYPE_CHECKING:
     from tools.experiments.engine import Engine
@@ -268,11 +268,10 @@ def fisher(a: list[bool], b: list[bool]) -> dict:
 
 def aggregate(out: Path, alpha: float) -> dict | None:
     """Every number and test of the section, from the trials present; None before the initial phase."""
-    meta_path = out / NAME / "initial" / "experiment.json"
-    if not meta_path.is_file():
+    found = initial_phase_meta(out, NAME)
+    if found is None:
         return None
-    meta = json.loads(meta_path.read_text())
-    scenario = load(meta["scenario"])
+    meta, scenario = found
     kinds = kinds_of(scenario)
     names = kind_names(kinds)
     c = calibration(out, scenario)

@@ -29,11 +29,11 @@ from tools.errors import InputError
 from tools.experiments import calibrate, report, stats
 from tools.experiments.allocation import best_static_over, circuit_segments
 from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, checked_scenario, durations,
-                                           run_phases)
+                                           initial_phase_meta, run_phases)
 from tools.experiments.heterogeneous import _test, fisher, write_section
 from tools.experiments.trials import load_events, load_result
 from world import protocol as wire
-from world.protocol.scenario import load, scenario_path
+from world.protocol.scenario import scenario_path
 
 if TYPE_CHECKING:
     from tools.experiments.engine import Engine
@@ -221,11 +221,10 @@ def _results(out: Path, phase: str, group: str) -> list[dict]:
 
 def aggregate(out: Path, alpha: float) -> dict | None:
     """Every number and test of the section, from the trials present; None before the initial phase."""
-    meta_path = out / NAME / "initial" / "experiment.json"
-    if not meta_path.is_file():
+    found = initial_phase_meta(out, NAME)
+    if found is None:
         return None
-    meta = json.loads(meta_path.read_text())
-    scenario = load(meta["scenario"])
+    meta, scenario = found
     values = tuple(scenario.referee.circuit_values)
     measured = calibration(out, scenario)
     c = completion(measured)

@@ -3,12 +3,11 @@ by kind, and a tiny end-to-end run through the engine that resumes without runni
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+from tests.processes import vchain
 from tools.experiments.experiments import ExperimentOptions
 from tools.experiments.heterogeneous import (IDS, best_assignment, calibration_specs, choose_of_kind, kinds_of,
                                              mix_name, phases)
@@ -18,10 +17,6 @@ HETERO = load("heterogeneous")
 KINDS = kinds_of(HETERO)
 FAST, SLOW = ("r0", "r1", "r2"), ("r3", "r4", "r5")
 
-
-def vchain(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tools", *args], capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
 
 
 def options(tmp_path, **kw) -> ExperimentOptions:
@@ -86,7 +81,7 @@ def test_a_breakdown_removes_a_robot_of_its_kind_dedicated_to_high_else_the_one_
 
 def test_a_scenario_without_kinds_is_one_line_and_status_2(tmp_path):
     result = vchain("experiment", "heterogeneous", "--scenario", "paper", "--time-scale", "tiny", "--trials", "1",
-                    "--out", str(tmp_path), "--jobs", "1")
+                    "--out", str(tmp_path), "--jobs", "1", timeout=300.0)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and "needs robot kinds" in lines[0], result.stderr
 
@@ -95,7 +90,7 @@ def test_tiny_end_to_end_through_the_engine_and_resumed(tmp_path):
     out = tmp_path / "exp"
     args = ("experiment", "heterogeneous", "--time-scale", "tiny", "--trials", "2", "--jobs", "1", "--seed", "3",
             "--out", str(out))
-    result = vchain(*args)
+    result = vchain(*args, timeout=300.0)
     assert result.returncode == 0, result.stderr[-3000:]
     root = out / "heterogeneous"
     groups = {p.parent.parent.name for p in (root / "calibrate").glob("*/trial-001/result.json")}
@@ -117,6 +112,6 @@ def test_tiny_end_to_end_through_the_engine_and_resumed(tmp_path):
     assert (out / "figures" / "heterogeneous.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # resume: nothing runs again
     stamps = {p: p.stat().st_mtime_ns for p in root.glob("*/*/trial-*/result.json")}
-    again = vchain(*args, "--resume")
+    again = vchain(*args, "--resume", timeout=300.0)
     assert again.returncode == 0, again.stderr[-3000:]
     assert {p: p.stat().st_mtime_ns for p in root.glob("*/*/trial-*/result.json")} == stamps

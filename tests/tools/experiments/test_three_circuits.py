@@ -3,11 +3,10 @@ allocations and the best static group, its usage errors, and a tiny run through 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
+from tests.processes import vchain
 from tools.experiments.calibrate import allocations
 from tools.experiments.experiments import ExperimentOptions
 from tools.experiments.three_circuits import allocation_circuits, calibration_specs, phases, vacancy_chain
@@ -82,10 +81,6 @@ def test_the_static_group_serves_the_best_composition_most_valuable_circuit_firs
     assert allocation_circuits({"best": "4:3:2", "order": [2, 3, 1]}) == (2, 2, 2, 2, 3, 3, 3, 1, 1)
 
 
-def vchain(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tools", *args], capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
-
 
 @pytest.mark.parametrize("args, fragment", [
     (["--scenario", "paper"], "needs three circuits or more"),
@@ -93,7 +88,7 @@ def vchain(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
 ])
 def test_bad_input_is_one_line_and_status_2(tmp_path, args, fragment):
     result = vchain("experiment", "three-circuits", *args, "--time-scale", "tiny", "--trials", "1", "--out",
-                    str(tmp_path), "--jobs", "1")
+                    str(tmp_path), "--jobs", "1", timeout=300.0)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and fragment in lines[0], result.stderr
 
@@ -102,7 +97,7 @@ def test_tiny_end_to_end_through_the_engine_and_resumed(tmp_path):
     out = tmp_path / "exp"
     args = ("experiment", "three-circuits", "--time-scale", "tiny", "--trials", "2", "--jobs", "1", "--seed", "3",
             "--out", str(out))
-    result = vchain(*args)
+    result = vchain(*args, timeout=300.0)
     assert result.returncode == 0, result.stderr[-3000:]
     root = out / "three-circuits"
     groups = {p.parent.parent.name for p in (root / "calibrate").glob("*/trial-001/result.json")}
@@ -128,6 +123,6 @@ def test_tiny_end_to_end_through_the_engine_and_resumed(tmp_path):
         assert heading in report
     assert (out / "figures" / "three-circuits.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     stamps = {p: p.stat().st_mtime_ns for p in root.glob("*/*/trial-*/result.json")}
-    again = vchain(*args, "--resume")
+    again = vchain(*args, "--resume", timeout=300.0)
     assert again.returncode == 0, again.stderr[-3000:]
     assert {p: p.stat().st_mtime_ns for p in root.glob("*/*/trial-*/result.json")} == stamps
