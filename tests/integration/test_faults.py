@@ -230,11 +230,13 @@ def test_a_recorder_killed_9_leaves_a_file_recoverable_to_within_a_second(record
         - RECORDING_EPOCH_NS
     before_kill = [m for t, m in heard if t <= killed_at]
     heard_at = {m.stamp_ns: t for t, m in heard}
-    # The file holds exactly what was heard up to a point (a prefix), and that point is recent.
-    assert [m.stamp_ns for m in recorded] == [m.stamp_ns for m in before_kill[:len(recorded)]]
+    # The file holds exactly what was heard up to a point (a prefix), and that point is recent. The prefix is of
+    # everything heard: the recorder may write a message that this listener hears only after killed_at, which is
+    # taken just before the signal is sent.
+    assert [m.stamp_ns for m in recorded] == [m.stamp_ns for _, m in heard[:len(recorded)]]
     lost_seconds = killed_at - heard_at[last_stamp]
     print(f"recorder kill -9: recovered {result.messages} messages; the last was heard {lost_seconds * 1000:.0f} "
-          f"ms before the kill; {len(before_kill) - len(recorded)} of {len(before_kill)} r0 observations lost")
+          f"ms before the kill; {max(0, len(before_kill) - len(recorded))} of {len(before_kill)} r0 observations lost")
     assert lost_seconds <= 1.0
 
 
