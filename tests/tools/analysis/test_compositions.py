@@ -2,12 +2,14 @@
 paper's h:l and Equation 5."""
 from __future__ import annotations
 
+import json
 import math
 
 from hypothesis import given, strategies as st
 
 from tools.analysis.states import composition_state, compositions, format_table, state_order, summarize, value_order
 from tools.experiments.stats import equation5, multinomial_t
+from tests.processes import vchain
 from world import protocol as wire
 
 
@@ -80,3 +82,43 @@ def test_nine_robots_on_the_packaged_three_circuit_world_are_counted_and_drawn_i
     run = RunData(info=None, scenario=scenario, scenario_recorded=True, tracks={}, events=events,
                   values=tuple(scenario.referee.circuit_values))
     assert [run.rank(c) for c in (1, 2, 3)] == ["high value", "middle value", "low value"]
+
+
+def _hand_count(mcap_path) -> tuple[dict[str, float], dict[str, int]]:
+    """State seconds and deliveries per circuit of a recording, counted here from its arrival events alone (read
+    with the mcap library's own reader): each robot's last target's circuit, the state h:m:l once all have one."""
+    from mcap.reader import make_reader
+
+    with open(mcap_path, "rb") as f:
+        events = [wire.decode(m.data) for _, channel, m in make_reader(f).iter_messages()
+                  if "/world/event/" in channel.topic]
+    start = next(e.stamp_ns for e in events if isinstance(e, wire.RunEvent) and e.phase == "start")
+    end = next(e.stamp_ns for e in events if isinstance(e, wire.RunEvent) and e.phase == "finish")
+    robots = {e.robot_id for e in events if isinstance(e, wire.JoinEvent)}
+    last: dict[str, int] = {}
+    seconds: dict[str, float] = {}
+    deliveries = {"1": 0, "2": 0, "3": 0}
+    since, state = start, "unassigned"
+    for e in sorted((e for e in events if isinstance(e, wire.ArrivalEvent)), key=lambda e: e.stamp_ns):
+        seconds[state] = seconds.get(state, 0.0) + (e.stamp_ns - since) / 1e9
+        last[e.robot_id] = e.circuit
+        deliveries[str(e.circuit)] += e.delivery
+        since = e.stamp_ns
+        if set(last) == robots:   # circuit 1 is worth 17, 2 15.5, 3 14: h:m:l is circuits 1:2:3
+            state = ":".join(str(list(last.values()).count(c)) for c in (1, 2, 3))
+    seconds[state] = seconds.get(state, 0.0) + (end - since) / 1e9
+    return seconds, deliveries
+
+
+def test_vchain_analyze_of_a_recorded_nine_robot_three_circuit_run_matches_a_hand_count(tmp_path):
+    """A real `vchain run --record` of the packaged three-circuit world, then `vchain analyze --json` on its MCAP."""
+    vchain("run", "--scenario", "three-circuits", "--robots", "9", "--sim-seconds", "300", "--transport", "inproc",
+           "--record", "--seed", "5", "--out", tmp_path, timeout=300, check=True)
+    recording, = tmp_path.glob("*/run.mcap")
+    analysis = json.loads(vchain("analyze", "--json", recording, check=True).stdout)
+    seconds, deliveries = _hand_count(recording)
+    states = {s for s, t in seconds.items() if t > 0}
+    assert len(states - {"unassigned"}) >= 3   # the learners moved between compositions: a count that can differ
+    assert set(analysis["state_seconds"]) == states
+    assert all(math.isclose(analysis["state_seconds"][s], seconds[s], abs_tol=1e-6) for s in states)
+    assert {c: n for c, n in analysis["deliveries"].items() if n} == {c: n for c, n in deliveries.items() if n}
