@@ -4,8 +4,9 @@ pymunk's Python attribute layer costs far more than its C core at this size (six
 under a microsecond of C), so the tick calls the Chipmunk functions that pymunk's own properties call, on the same
 bodies, and reads every pose once per tick: the poses after a step are cached until the next step, add or remove.
 
-A Physics started with a `Journal` keeps every input it is given, so that a fresh one can replay them to the same
-state, bit for bit (world/checkpoint.py). pymunk's own copy and pickle keep the bodies, shapes and the contacts'
+A Physics started with a `Journal` keeps every input it is given (each step's velocities as driven, after its
+bodies' caps: capping them again on replay changes nothing), so that a fresh one can replay them to the same state,
+bit for bit (world/checkpoint.py). pymunk's own copy and pickle keep the bodies, shapes and the contacts'
 cached impulses but build the collision tree afresh; the tree's shape decides the order in which contacts are found
 and which shape of a pair comes first, so a restored Space steps differently once a body touches two things (in a
 30-robot run, 175 of 999 single steps).
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import math
 from array import array
-from itertools import chain
 
 import numpy as np
 import pymunk
@@ -47,7 +47,9 @@ class Journal:
     Steps with the same robots, dt and substeps are kept together as one float64 array (steps, robots, 2), packed
     every PACK_STEPS steps: 16 bytes a robot a tick instead of a Python tuple's hundred. Until then they are copied
     into a flat array.array, not kept as the tick's own lists: lists that outlive the tick made the garbage
-    collector run 47 times as often (0.08 s of an 8 s trial), and an array holds no objects for it to scan.
+    collector run 47 times as often (0.08 s of an 8 s trial), and an array holds no objects for it to scan. A step
+    arrives as the flat list Physics.step builds anyway (v0, w0, v1, w1, ...): flattening the world's (v, w) tuples
+    here cost 1.5-2 us a tick, 2.3% of a six-robot trial, and appending the flat list costs a tenth of that.
     """
     PACK_STEPS = 1024
 
@@ -66,13 +68,13 @@ class Journal:
         self.pack()
         self.entries.append(("remove", robot_id))
 
-    def step(self, robot_ids: list[str], rows: list, dt: float, substeps: int) -> None:
-        """One step's (v, w) rows, one per robot of robot_ids."""
+    def step(self, robot_ids: list[str], flat: list[float], dt: float, substeps: int) -> None:
+        """One step's velocities, v and w of each robot of robot_ids in turn."""
         run = self._run
         if run is None or run[1] != dt or run[2] != substeps or run[0] != tuple(robot_ids):
             self.pack()
             self._run = (tuple(robot_ids), dt, substeps)
-        self._flat.extend(chain.from_iterable(rows))
+        self._flat.fromlist(flat)
         self._steps += 1
         if self._steps >= self.PACK_STEPS:
             self.pack()
@@ -127,7 +129,7 @@ class Physics:
             else:
                 _, ids, dt, substeps, velocities = entry
                 ids = list(ids)
-                for rows in velocities.tolist():
+                for rows in velocities.tolist():   # (v, w) lists, as Physics.step takes them
                     self.step(ids, rows, dt, substeps)
         self.journal = journal
 
@@ -205,13 +207,12 @@ class Physics:
         """
         limits = [self.limits[r] for r in robot_ids]   # whatever a robot commands, its body caps it
         rows = velocities.tolist() if isinstance(velocities, np.ndarray) else velocities
-        if self.journal is not None:
-            self.journal.step(robot_ids, rows, dt, substeps)
         before = self.pose_rows(robot_ids)   # also makes _handles the bodies' Chipmunk handles in robot_ids order
         cos, sin = math.cos, math.sin
         sub_dt = dt / substeps
         space = self.space
-        linear = []
+        driven: list[float] = []   # v0, w0, v1, w1, ... after the caps: what the journal keeps
+        drive = driven.append
         if self._fast:
             set_velocity, set_spin = _chipmunk.cpBodySetVelocity, _chipmunk.cpBodySetAngularVelocity
             # Wheel speeds are set once a tick; contacts act at every substep.
@@ -222,7 +223,8 @@ class Physics:
                     v = _clamp(v, max_speed)
                 if not -max_turn <= w <= max_turn:
                     w = _clamp(w, max_turn)
-                linear.append(v)
+                drive(v)
+                drive(w)
                 set_velocity(handle, (v * cos(heading), v * sin(heading)))
                 set_spin(handle, w)
             # Space.step's own bookkeeping is for bodies just added or removed and for callbacks (none here)
@@ -246,7 +248,8 @@ class Physics:
             bodies = [self.bodies[r] for r in robot_ids]
             for body, (v, w), (_, _, heading), (max_speed, max_turn) in zip(bodies, rows, before, limits):
                 v, w = _clamp(float(v), max_speed), _clamp(float(w), max_turn)
-                linear.append(v)
+                drive(v)
+                drive(w)
                 body.velocity = (v * cos(heading), v * sin(heading))
                 body.angular_velocity = w
             for _ in range(substeps):
@@ -254,9 +257,11 @@ class Physics:
             for body in bodies:
                 body.angle = math.remainder(body.angle, math.tau)
             poses = [v for body in bodies for v in (*body.position, body.angle)]
+        if self.journal is not None:
+            self.journal.step(robot_ids, driven, dt, substeps)
         self._cache(poses)        # same robots, same order: _cached_ids and _handles stay
         after = self._cached_rows
         # numpy's hypot, not math.hypot: the two differ in the last bit for some inputs
         moved = np.hypot([a[0] - b[0] for a, b in zip(after, before)],
                          [a[1] - b[1] for a, b in zip(after, before)]).tolist()
-        return [abs(v) > _MIN_STALL_SPEED and m < _STALL_FRACTION * abs(v) * dt for v, m in zip(linear, moved)]
+        return [abs(v) > _MIN_STALL_SPEED and m < _STALL_FRACTION * abs(v) * dt for v, m in zip(driven[0::2], moved)]
