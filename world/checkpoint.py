@@ -146,10 +146,10 @@ def restore_loop(scenario: Scenario, snapshot: dict) -> LockstepLoop:
 
 
 # ---------------------------------------------------------------- files
-def write_snapshot(path: Path, snapshot: dict) -> None:
-    """One file, replaced atomically: a kill mid-write leaves the last snapshot whole."""
-    checkpoints.write_atomically(path, snapshot)
-
+def write_snapshot(path: Path, snapshot: dict, store: checkpoints.ArrayStore | None = None) -> None:
+    """One file, replaced atomically: a kill mid-write leaves the last snapshot whole. With `store`
+    (checkpoints.arrays_file(path) beside it), the journal's packed steps are written there once each."""
+    checkpoints.write_atomically(path, snapshot, store)
 
 def read_snapshot(path: Path) -> dict:
     """A snapshot written by write_snapshot (only ever one of ours: see the module docstring)."""

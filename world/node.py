@@ -51,6 +51,7 @@ class Checkpointer:
     def __init__(self, directory: Path, every_ticks: int, after_tick: int = 0):
         self.directory, self.every, self.last = Path(directory), max(1, every_ticks), after_tick
         self.failed = 0
+        self.store = checkpoints.store_of(self.directory, checkpoints.WORLD)   # the journal, once
 
     def take_if_due(self, loop: LockstepLoop) -> None:
         tick = loop.world.tick
@@ -58,7 +59,7 @@ class Checkpointer:
             return
         self.last = tick
         try:
-            checkpoints.write(self.directory, checkpoints.WORLD, tick, world_checkpoint(loop))
+            checkpoints.write(self.directory, checkpoints.WORLD, tick, world_checkpoint(loop), self.store)
         except OSError as exc:   # a full disk costs this checkpoint, not the run
             self.failed += 1
             log.error("checkpoint of tick %d not written: %s [%d so far]", tick, exc, self.failed)

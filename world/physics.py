@@ -84,6 +84,7 @@ class Journal:
         if self._steps:
             ids, dt, substeps = self._run   # type: ignore[misc]  # set with the first row
             velocities = np.frombuffer(self._flat, np.float64).reshape(self._steps, len(ids), 2).copy()
+            velocities.flags.writeable = False   # packed steps never change: a snapshot's store keeps each once
             self.entries.append(("steps", ids, dt, substeps, velocities))
             self._flat, self._steps = array("d"), 0
         self._run = None

@@ -15,6 +15,8 @@ in-process transport, or as real processes over Zenoh through `vchain run`) and 
 - `checkpoint.pkl` while an in-process trial runs: its snapshot every CHECKPOINT_EVERY_S simulated seconds (with the
                   events and tallies gathered so far). A trial run again without its result.json goes on from there,
                   to the same result.json and events, byte for byte; the file goes once the result is written.
+- `checkpoint.arrays` beside it: the world's journal, each packed step written once (world/protocol/checkpoints.py's
+                  ArrayStore), so a snapshot costs the same at the end of a trial as at its start.
 
 Batches of trials go through the engine (tools/experiments/engine.py), which runs each trial on a Dask worker
 in a scratch directory (tools/experiments/remote.py) and writes its files back here.
@@ -36,6 +38,7 @@ import msgpack
 import numpy as np
 
 from world import protocol as wire
+from world.protocol.checkpoints import arrays_file
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.txt"
@@ -166,6 +169,7 @@ def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None, checkpoint: P
     _write_json(out / TIMING_FILE, {"wall_seconds": time.monotonic() - started, "transport": spec.transport})
     _write_json(out / RESULT_FILE, result)
     checkpoint.unlink(missing_ok=True)
+    arrays_file(checkpoint).unlink(missing_ok=True)
     return result
 
 

@@ -21,6 +21,7 @@ from robot_agent.node import AgentOptions, agent_for, save
 from tools.run.distraction import BACK, Distraction, Timetable
 from world import protocol as wire
 from world.checkpoint import SnapshotError, loop_snapshot, restore_loop, write_snapshot
+from world.protocol.checkpoints import ArrayStore, arrays_file
 from world.loop import FINISHED, LockstepLoop
 from world.protocol.scenario import Scenario, from_dict
 from world.sim import World
@@ -61,17 +62,23 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
         _Run.fresh(scenario, agent_options, seed, sim_seconds, distractions, namespace, checkpoints is not None)
     run.tap = _tap(sink, on_message)
     every = None if checkpoints is None else max(1, round(checkpoints.every_s / scenario.clock.dt))
+    # the journal's packed steps, written once each; a run from the start empties what a killed one left there
+    store = None if checkpoints is None else ArrayStore(arrays_file(checkpoints.path), fresh=resume is None)
     loop = run.loop
     pending = run.boundary() if resume else run.start()
-    while True:
-        run.deliver(pending)
-        if loop.phase == FINISHED:
-            break
-        if on_tick is not None:
-            on_tick(loop)
-        if every is not None and loop.world.tick % every == 0 and loop.world.tick:   # none at the start
-            write_snapshot(checkpoints.path, run.snapshot(checkpoints.keep()))   # type: ignore[union-attr]
-        pending = run.boundary()
+    try:
+        while True:
+            run.deliver(pending)
+            if loop.phase == FINISHED:
+                break
+            if on_tick is not None:
+                on_tick(loop)
+            if every is not None and loop.world.tick % every == 0 and loop.world.tick:   # none at the start
+                write_snapshot(checkpoints.path, run.snapshot(checkpoints.keep()), store)  # type: ignore[union-attr]
+            pending = run.boundary()
+    finally:
+        if store is not None:
+            store.close()
     for options in agent_options:
         save(run.agents[options.robot_id], options.save_qtable)
     return run.result

@@ -8,6 +8,10 @@ whose present robots' files all exist (latest_tick).
 
 The files are pickles, written and read by this code on one machine and never sent over the wire; unpickling runs
 code, so never read a checkpoint directory that someone else could have written.
+
+A snapshot's read-only numpy arrays can go to an ArrayStore instead: an append-only file beside the snapshots that
+holds each such array once, the snapshot keeping only where it is. The world's journal (world/physics.py) is such
+arrays, and it is nearly all of a world snapshot.
 """
 from __future__ import annotations
 
@@ -15,9 +19,12 @@ import os
 import pickle
 from pathlib import Path
 
+import numpy as np
+
 WORLD = "world"
 KEEP = 2
 SUFFIX = ".pkl"
+ARRAYS_SUFFIX = ".arrays"
 
 
 class CheckpointError(ValueError):
@@ -33,22 +40,27 @@ def file_of(directory: Path, owner: str, tick: int) -> Path:
     return Path(directory) / f"{owner}-{tick:010d}{SUFFIX}"
 
 
-def write(directory: Path, owner: str, tick: int, snapshot: dict) -> Path:
+def write(directory: Path, owner: str, tick: int, snapshot: dict, store: ArrayStore | None = None) -> Path:
     """`owner`'s snapshot of `tick`, replaced atomically (a kill mid-write leaves the last file whole); the owner's
-    files before its last KEEP are removed."""
+    files before its last KEEP are removed. `store` (store_of(directory, owner)) keeps its read-only arrays."""
     path = file_of(directory, owner, tick)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomically(path, snapshot)
+    write_atomically(path, snapshot, store)
     for old in ticks_of(directory, owner)[:-KEEP]:
         file_of(directory, owner, old).unlink(missing_ok=True)
     return path
 
 
-def write_atomically(path: Path, snapshot: dict) -> None:
+def write_atomically(path: Path, snapshot: dict, store: ArrayStore | None = None) -> None:
+    """`snapshot` into `path`, replaced atomically; with a store, its read-only arrays go there (once each)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        pickle.dump(snapshot, f, protocol=pickle.HIGHEST_PROTOCOL)
+        if store is None:
+            pickle.dump(snapshot, f, protocol=pickle.HIGHEST_PROTOCOL)
+        else:
+            _StoringPickler(f, store).dump(snapshot)
+            store.sync()   # the arrays are on disk before the snapshot that refers to them
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -56,10 +68,11 @@ def write_atomically(path: Path, snapshot: dict) -> None:
 
 def read(path: Path) -> dict:
     """A snapshot written by write (only ever one of ours: see the module docstring)."""
+    path = Path(path)
     try:
         with open(path, "rb") as f:
-            snapshot = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
+            snapshot = _StoreReadingUnpickler(f, path.parent).load()
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as exc:
         raise CheckpointError(f"{path}: not a readable snapshot ({exc})") from None
     if not isinstance(snapshot, dict):
         raise CheckpointError(f"{path}: not a snapshot")
@@ -88,3 +101,107 @@ def latest_tick(directory: Path, at_most: int | None = None) -> tuple[int, dict]
             return tick, world
     before = "" if at_most is None else f" of tick {at_most} or earlier"
     raise CheckpointError(f"{directory}: no checkpoint{before} with the world's file and all its robots' files")
+
+
+# ---------------------------------------------------------------- the array store
+def arrays_file(snapshot_path: Path) -> Path:
+    """The store beside a snapshot file that is replaced in place (an in-process run's checkpoint.pkl)."""
+    return Path(snapshot_path).with_suffix(ARRAYS_SUFFIX)
+
+
+def store_of(directory: Path, owner: str) -> ArrayStore:
+    """The store that `owner`'s files of a checkpoint directory share, appended to across resumes."""
+    return ArrayStore(Path(directory) / f"{owner}{ARRAYS_SUFFIX}")
+
+
+class ArrayStore:
+    """An append-only file of the read-only numpy arrays that a run's snapshots hold, each written once.
+
+    A journal's packed steps never change, so world/physics.py marks them read-only; they are nearly all of a world
+    snapshot and grow with the run. Pickled whole into each snapshot, the last of a 7.5 h six-robot trial's 44
+    snapshots were 26 MB each and the 44 took 3.7 s to write. Here each is written once and a snapshot refers to it
+    by offset. Offsets only grow: a kill mid-append leaves the arrays that the last whole snapshot names as they
+    were, and a run resumed from a snapshot appends after whatever is there (writing the arrays it read once more).
+    """
+
+    def __init__(self, path: Path, fresh: bool = False):
+        self.path = Path(path)
+        self._fresh = fresh   # empty the file at the first write: the run starts from nothing
+        self._file = None
+        self._unsynced = False
+        self._written: dict[int, tuple[np.ndarray, tuple]] = {}   # id -> (the array, kept so the id stays its, where)
+
+    def reference(self, obj) -> tuple | None:
+        """Where `obj` is in the store, written now if it is new; None for anything that is not a read-only array
+        owning its data (pickled into the snapshot as usual)."""
+        if type(obj) is not np.ndarray or obj.flags.writeable or not obj.flags.owndata or obj.dtype.hasobject:
+            return None
+        known = self._written.get(id(obj))
+        if known is not None:
+            return known[1]
+        f = self._open()
+        where = ("array", self.path.name, f.tell(), obj.dtype.str, obj.shape)
+        f.write(np.ascontiguousarray(obj).data)
+        self._written[id(obj)] = (obj, where)
+        self._unsynced = True
+        return where
+
+    def sync(self) -> None:
+        if self._unsynced:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._unsynced = False
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def _open(self):
+        if self._file is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb" if self._fresh else "ab")
+            self._file.seek(0, os.SEEK_END)
+        return self._file
+
+
+class _StoringPickler(pickle.Pickler):
+    def __init__(self, file, store: ArrayStore):
+        super().__init__(file, protocol=pickle.HIGHEST_PROTOCOL)
+        self.store = store
+
+    def persistent_id(self, obj):
+        return self.store.reference(obj)
+
+
+class _StoreReadingUnpickler(pickle.Unpickler):
+    """Reads the arrays a snapshot keeps in a store, from the store's file beside the snapshot."""
+
+    def __init__(self, file, directory: Path):
+        super().__init__(file)
+        self.directory = directory
+        self._stores: dict[str, object] = {}
+
+    def load(self):
+        try:
+            return super().load()
+        finally:
+            for f in self._stores.values():
+                f.close()
+
+    def persistent_load(self, where):
+        kind, name, offset, dtype, shape = where
+        if kind != "array" or Path(name).name != name:
+            raise pickle.UnpicklingError(f"not a stored array: {where!r}")
+        dtype = np.dtype(dtype)
+        size = dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+        if name not in self._stores:
+            self._stores[name] = open(self.directory / name, "rb")
+        f = self._stores[name]
+        f.seek(offset)
+        data = f.read(size)
+        if len(data) != size:
+            raise pickle.UnpicklingError(f"{name}: {len(data)} of an array's {size} bytes at {offset}")
+        array = np.frombuffer(data, dtype).reshape(shape).copy()
+        array.flags.writeable = False   # as it was written: a journal's steps, never changed
+        return array

@@ -17,6 +17,7 @@ from tools.experiments.provenance import own_sources_sha256
 from tools.experiments.remote import pack, run_packed, unpack
 from tools.experiments.trials import CHECKPOINT_FILE, EVENTS_FILE, RESULT_FILE, TrialSpec, run_trial
 from world.checkpoint import read_snapshot, write_snapshot
+from world.protocol.checkpoints import arrays_file
 
 EVERY_S = 30.0
 KILL_AFTER_TICK = 1200   # the trial is killed once it has a snapshot at 120 s or later (of 300)
@@ -67,6 +68,7 @@ def killed(root, reference) -> Path:
     assert not (out / RESULT_FILE).exists()
     kept = root / "killed.pkl"
     shutil.copy(out / CHECKPOINT_FILE, kept)
+    shutil.copy(arrays_file(out / CHECKPOINT_FILE), arrays_file(kept))   # the journal the snapshot refers to
     shutil.rmtree(out)
     return kept
 
@@ -90,11 +92,12 @@ def resumes(monkeypatch) -> list:
 
 
 def placed(root: Path, checkpoint: Path) -> Path:
-    """The trial's directory, fresh, with `checkpoint` as its checkpoint.pkl."""
+    """The trial's directory, fresh, with `checkpoint` (and its store) as its checkpoint.pkl."""
     out = root / "trial"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir()
     shutil.copy(checkpoint, out / CHECKPOINT_FILE)
+    shutil.copy(arrays_file(checkpoint), arrays_file(out / CHECKPOINT_FILE))
     return out
 
 
@@ -103,7 +106,7 @@ def test_a_trial_that_takes_checkpoints_writes_the_bytes_one_without_does_and_le
     shutil.rmtree(out, ignore_errors=True)
     run_trial(spec_in(out), checkpoint_every_s=EVERY_S)
     assert outputs(out) == reference
-    assert not (out / CHECKPOINT_FILE).exists()
+    assert not (out / CHECKPOINT_FILE).exists() and not arrays_file(out / CHECKPOINT_FILE).exists()
 
 
 def test_a_killed_trial_run_again_goes_on_from_its_checkpoint_to_the_same_bytes(root, reference, killed, resumes):
@@ -111,7 +114,7 @@ def test_a_killed_trial_run_again_goes_on_from_its_checkpoint_to_the_same_bytes(
     run_trial(spec_in(out), checkpoint_every_s=EVERY_S)
     assert resumes and resumes[0] >= KILL_AFTER_TICK
     assert outputs(out) == reference
-    assert not (out / CHECKPOINT_FILE).exists()
+    assert not (out / CHECKPOINT_FILE).exists() and not arrays_file(out / CHECKPOINT_FILE).exists()
 
 
 def test_a_local_workers_trial_goes_on_from_the_checkpoint_in_the_clients_directory(root, reference, killed,
@@ -121,7 +124,7 @@ def test_a_local_workers_trial_goes_on_from_the_checkpoint_in_the_clients_direct
     unpack(spec, run_packed(pack(spec, own_sources_sha256(), checkpoint=out / CHECKPOINT_FILE)))
     assert resumes and resumes[0] >= KILL_AFTER_TICK
     assert outputs(out) == reference
-    assert not (out / CHECKPOINT_FILE).exists()
+    assert not (out / CHECKPOINT_FILE).exists() and not arrays_file(out / CHECKPOINT_FILE).exists()
 
 
 @pytest.mark.parametrize("spoil", ["other code", "not a snapshot"])
