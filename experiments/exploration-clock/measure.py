@@ -27,7 +27,10 @@ def measure(run: Path) -> float:
     """Print the change sampling of both phases; return the vacancy phase's decisions per robot-hour."""
     rate = math.nan
     for phase, start_s, end_s in PHASES:
-        trials = sorted((run / phase / "vc").glob("trial-*"))
+        trials = sorted((run / phase / "vc").glob("trial-*/result.json"))
+        if not trials:   # a run of the vacancy phase alone (its initial phase is another run's)
+            continue
+        trials = [t.parent for t in trials]
         total = [0, 0, 0.0]
         fills = []
         for trial in trials:
