@@ -239,12 +239,13 @@ def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[
             "started": datetime.now(UTC).isoformat(timespec="seconds"), "machine": machine(),
             "code": code_fingerprint(), "removals": notes["removals"], "alpha": options.alpha}
     (options.out / phase.name).mkdir(parents=True, exist_ok=True)
-    earlier = earlier_wall_seconds(options.out / phase.name / "experiment.json") if options.resume else 0.0
+    earlier = earlier_record(options.out / phase.name / "experiment.json") if options.resume else {}
+    meta.update(first_sitting(earlier, meta))
     try:
         results = engine.run(specs, desc=f"{phase.name} ({phase.section})", resume=options.resume)
     except ResumeMismatch as exc:
         raise InputError(str(exc)) from None
-    meta["wall_seconds"] = earlier + time.monotonic() - started
+    meta["wall_seconds"] = float(earlier.get("wall_seconds") or 0.0) + time.monotonic() - started
     meta["failures"] = len(failures(results))
     (options.out / phase.name / "experiment.json").write_text(json.dumps(meta, indent=1))
     if phase.name == "calibrate":
@@ -252,13 +253,27 @@ def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[
     return results
 
 
-def earlier_wall_seconds(meta_path: Path) -> float:
-    """The wall time the phase's earlier sittings took (0 without a readable record): a resumed phase reports
-    its whole time, not the last sitting's."""
+def earlier_record(meta_path: Path) -> dict:
+    """The phase's record from its earlier sittings ({} without a readable one): a resumed phase reports its whole
+    wall time, not the last sitting's."""
     try:
-        return float(json.loads(meta_path.read_text()).get("wall_seconds") or 0.0)
-    except (OSError, ValueError, TypeError, AttributeError):
-        return 0.0
+        record = json.loads(meta_path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+SITTING_KEYS = ("command", "jobs", "started", "machine", "code")
+
+
+def first_sitting(earlier: dict, meta: dict) -> dict:
+    """What a resumed phase's record keeps: the first sitting's command, machine and code, which made its first
+    trials, and every sitting's in "sittings" (a resume that runs no trial still adds one)."""
+    if not earlier:
+        return {}
+    before = earlier.get("sittings") or [{k: earlier.get(k) for k in SITTING_KEYS}]
+    return {**{k: earlier[k] for k in SITTING_KEYS if k in earlier},
+            "sittings": [*before, {k: meta[k] for k in SITTING_KEYS}]}
 
 
 def write_calibration(out: Path, results: list[dict]) -> None:

@@ -60,6 +60,12 @@ def load_all(out: Path) -> tuple[dict, dict, dict]:
     return data, errors, meta
 
 
+def phase_meta(out: Path) -> dict:
+    """experiment.json of the phases of experiments beyond the paper (OUT/<experiment>/<phase>/), by "exp/phase"."""
+    return {f"{p.parent.parent.name}/{p.parent.name}": json.loads(p.read_text())
+            for p in sorted(out.glob("*/*/experiment.json")) if p.parent.parent.name not in ORDER}
+
+
 def completion(out: Path, data: dict) -> tuple[dict, str, dict]:
     """c(n, m): the calibration file if present, else the static trials' stable periods completed by random's."""
     path = out / "calibration.json"
@@ -502,7 +508,9 @@ def build(out: Path, alpha: float = stats.ALPHA) -> Path:
     _write_csv(out / "aggregate.csv", aggregate_rows(aggregates))
     _write_csv(out / "claims.csv", claim_rows(aggregates))
     path = out / "report.md"
-    path.write_text(render(out, aggregates, meta, errors, c, c_source, c_origin) + extra_sections(out))
+    runs = {**meta, **phase_meta(out)}
+    body = render(out, aggregates, runs, errors, c, c_source, c_origin) if aggregates else header(runs, errors)
+    path.write_text(body + extra_sections(out))
     return path
 
 
@@ -534,9 +542,19 @@ def _filling_lines(fill: dict | None) -> list[str]:
     return L + [""]
 
 
-def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_source: str, c_origin: dict) -> str:
-    any_meta = next(iter(meta.values()), {})
-    mach = any_meta.get("machine", {})
+def header(meta: dict, errors: dict) -> str:
+    """The report of a run without the paper's experiments: its title, how it was run and on what code."""
+    return "\n".join(title_lines(meta) + run_lines(meta, errors)) + "\n"
+
+
+def machine(meta: dict) -> dict:
+    """The machine the first phase ran on, as its experiment.json notes it."""
+    return next(iter(meta.values()), {}).get("machine", {})
+
+
+def title_lines(meta: dict) -> list[str]:
+    """The report's title, when and where it was made, and a warning at a reduced time scale."""
+    mach = machine(meta)
     L = ["# Reproduction report: Multi-Robot Task-Allocation through Vacancy Chains",
          "",
          "Dahl, Matarić and Sukhatme. This project's numbers next to the paper's. **Values labelled \"paper\" are "
@@ -550,8 +568,12 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
         L += [f"> **Time scale {', '.join(f'{s:g}' for s in sorted(scales))}**: every duration and convergence "
               "period is scaled down from the paper's. The paper's claims concern 5-7.5 h trials; at a small scale "
               "the learners have little time to converge and the verdicts below say little about the paper.", ""]
-    # summary of verdicts
-    L += ["## Verdicts at a glance", "",
+    return L
+
+
+def verdict_lines(aggregates: dict) -> list[str]:
+    """Every claim's verdict, one line each, and how the tests were made."""
+    L = ["## Verdicts at a glance", "",
           "| claim | section | our verdict | on the paper's own tables |", "|---|---|---|---|"]
     for agg in aggregates.values():
         for cl in agg.get("claims", []):
@@ -562,8 +584,13 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
           "trial whose Q-tables it started from); one-sample t-test against T. \"On the paper's own tables\" "
           "applies Welch's test to the paper's reported means and sds with n = 20 (n/a where the paper gives no "
           "numbers).", ""]
-    # how it was run
-    L += ["## How it was run", "", "| experiment | command | seed | trials | transport | time scale | duration | "
+    return L
+
+
+def run_lines(meta: dict, errors: dict) -> list[str]:
+    """Each phase's command, trials, durations and wall time; the machine, the code and any failed trials."""
+    mach = machine(meta)
+    L = ["## How it was run", "", "| experiment | command | seed | trials | transport | time scale | duration | "
           "convergence | wall time | failed |", "|---|---|---|---|---|---|---|---|---|---|"]
     for exp, m in meta.items():
         d = m.get("durations", {})
@@ -576,13 +603,20 @@ def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_sou
     codes = {exp: m.get("code", {}) for exp, m in meta.items()}
     L += ["Code: " + "; ".join(f"{exp} git {c.get('git', '?')}, sources {c.get('sources_sha256', '?')}"
                               for exp, c in codes.items()) + "."]
-    if len({c.get("sources_sha256") for c in codes.values()}) > 1:
-        L += ["", "> **The phases ran on different versions of the code** (sources hash differs): compare them with "
-              "care."]
+    sittings = [s.get("code", {}) for m in meta.values() for s in m.get("sittings", [])]
+    if len({c.get("sources_sha256") for c in [*codes.values(), *sittings]}) > 1:
+        L += ["", "> **The phases ran on different versions of the code** (sources hash differs, between phases or "
+              "between the sittings of a resumed phase, as each experiment.json's \"sittings\" lists them): "
+              "compare them with care."]
     L += [""]
     if errors:
         L += ["**Failed trials** (traceback in each directory's error.txt):", ""]
         L += [f"- {d}" for ds in errors.values() for d in ds] + [""]
+    return L
+
+
+def render(out: Path, aggregates: dict, meta: dict, errors: dict, c: dict, c_source: str, c_origin: dict) -> str:
+    L = title_lines(meta) + verdict_lines(aggregates) + run_lines(meta, errors)
     for exp, agg in aggregates.items():
         if exp == "calibrate":
             continue

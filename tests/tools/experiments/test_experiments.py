@@ -85,13 +85,17 @@ def test_all_phases_chain_their_q_tables(tmp_path):
     assert fill["state"] == "3:2" and fill["bins"] == 8 and sum(k["n"] for k in fill["kinds"].values()) == 2
     assert all(len(k["mean"]) == 8 for k in fill["kinds"].values())
     assert report.count("Time in 3:2 by") == 3   # after each disruption: 6.2, 6.3 and 6.4
-    # resume runs nothing again, and the phase keeps the wall time of its first sitting
+    # resume runs nothing again, and the phase keeps the wall time and the provenance of its first sitting
     stamp = (out / "swap" / "vc" / "trial-000" / "result.json").stat().st_mtime_ns
-    first_wall = json.loads((out / "swap" / "experiment.json").read_text())["wall_seconds"]
+    first = json.loads((out / "swap" / "experiment.json").read_text())
     again = vchain("experiment", "swap", "--trials", "2", "--time-scale", "tiny", "--out", str(out), "--resume")
     assert again.returncode == 0
     assert (out / "swap" / "vc" / "trial-000" / "result.json").stat().st_mtime_ns == stamp
-    assert first_wall <= json.loads((out / "swap" / "experiment.json").read_text())["wall_seconds"] < first_wall + 30
+    resumed = json.loads((out / "swap" / "experiment.json").read_text())
+    assert first["wall_seconds"] <= resumed["wall_seconds"] < first["wall_seconds"] + 30
+    assert resumed["command"] == first["command"] and "--jobs 2" in resumed["command"]
+    second = f"vchain experiment swap --trials 2 --time-scale tiny --out {out} --resume"
+    assert [s["command"] for s in resumed["sittings"]] == [first["command"], second]
 
 
 def test_vacancy_without_initials_q_tables_exits_2(tmp_path):

@@ -121,6 +121,10 @@ def test_tiny_end_to_end_through_the_engine_and_resumed(tmp_path):
                     "a vacancy chain through the middle circuit?", "| change of robots, learning |",
                     "| c(2, m) |", "--seed 3"):
         assert heading in report
+    # the report's head says how each phase ran, and holds none of the paper's empty tables
+    for phase in ("calibrate", "initial", "high-down"):
+        assert f"| three-circuits/{phase} | `vchain experiment three-circuits" in report
+    assert "Verdicts at a glance" not in report and "Completion frequencies" not in report
     assert (out / "figures" / "three-circuits.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     stamps = {p: p.stat().st_mtime_ns for p in root.glob("*/*/trial-*/result.json")}
     again = vchain(*args, "--resume", timeout=300.0)
