@@ -195,6 +195,24 @@ def best_static_over(c: dict[int, dict[int, float]], robots: int, values, weight
             "missing": missing, "order": order, "weights": list(weights)}
 
 
+def state_mix(c: dict[int, dict[int, float]], shares: dict[str, float], values, weights=None) -> dict:
+    """What c(n, m) predicts for a group that spends each state's share of the time (states in the h:m:l form,
+    shares in any unit) serving that state's allocation, as static robots would: the share-weighted mean of
+    best_static_over's scores. A group's measured performance over this is its efficiency within its states;
+    static robots score about 1, and what learners lose to exploring the other circuits shows below it.
+
+    States without calibrated rates are left out of the mean and their share returned as "uncovered".
+    """
+    robots = {sum(map(int, state.split(":"))) for state in shares}
+    scores = {cand["state"]: cand["performance"] for n in robots
+              for cand in best_static_over(c, n, values, weights)["candidates"]}
+    covered = {state: share for state, share in shares.items() if state in scores and share > 0}
+    total = sum(share for share in shares.values() if share > 0)
+    weight = sum(covered.values())
+    return {"performance": sum(scores[s] * share for s, share in covered.items()) / weight if weight else None,
+            "uncovered": (total - weight) / total if total else 0.0}
+
+
 # ---------------------------------------------------------------- allocation over time
 def circuit_segments(moves: list, robot_ids: list[str], last_circuit: dict[str, int | None], end_s: float
                      ) -> dict[str, list[tuple[float, float, int]]]:

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tools.analysis.states import PERFORMANCE_WEIGHTS, summarize
-from tools.experiments.allocation import best_static, best_static_over, circuit_weights
+from tools.experiments.allocation import best_static, best_static_over, circuit_weights, state_mix
 from world.protocol.messages import ArrivalEvent, JoinEvent, RunEvent, ValuesEvent
 
 THREE = (17.0, 15.5, 14.0)
@@ -126,3 +126,19 @@ def test_on_two_circuits_it_is_best_static(data, robots):
     two, over = best_static(c, robots, high=1, low=2), best_static_over(c, robots, (17.0, 14.0))
     assert (over["best"], over["performance"], over["missing"]) == (two["best"], two["performance"], two["missing"])
     assert [r["state"] for r in over["candidates"]] == [f"{r['h']}:{r['l']}" for r in two["candidates"]]
+
+
+def test_a_state_mix_is_the_share_weighted_score_of_its_allocations():
+    # 4:1:1 scores 45.5 and 2:2:2 40.8 (above): three quarters of the time in the first -> 44.325
+    mix = state_mix(HAND_MADE, {"4:1:1": 75.0, "2:2:2": 25.0}, THREE)
+    assert mix["performance"] == pytest.approx(0.75 * 45.5 + 0.25 * 40.8) and mix["uncovered"] == 0.0
+    # two circuits, 10 c(1, h) + c(2, l): 3:2 -> 40 + 3.0 = 43.0; 2:3 -> 35 + 3.6 = 38.6
+    two = {1: HAND_MADE[1], 2: HAND_MADE[2]}
+    assert state_mix(two, {"3:2": 1, "2:3": 1}, (17.0, 14.0))["performance"] == pytest.approx((43.0 + 38.6) / 2)
+
+
+def test_a_state_mix_leaves_out_the_states_without_rates_and_says_how_much():
+    two = {1: {1: 2.0, 2: 3.5}, 2: {1: 1.8, 2: 3.0, 3: 3.6, 4: 3.8}}
+    mix = state_mix(two, {"2:2": 60.0, "4:0": 30.0, "0:4": 10.0}, (17.0, 14.0))
+    # 4:0 needs c(1, 4), which the table lacks; 2:2 -> 38.0, 0:4 -> 3.8
+    assert mix["performance"] == pytest.approx((60 * 38.0 + 10 * 3.8) / 70) and mix["uncovered"] == pytest.approx(0.3)

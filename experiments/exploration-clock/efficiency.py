@@ -1,0 +1,65 @@
+"""Performance split into the state mix and the efficiency within it, per trial, in committed runs' 6.1 and 6.2."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from tools.experiments import stats
+from tools.experiments.allocation import load_calibration, state_mix
+
+PHASES = ("initial", "vacancy")
+GROUPS = ("vc", "random", "static")
+# the runs and the calibration each one's c(n, m) comes from
+RUNS = {"paper-2026-12-22": "paper-2026-12-22", "block-1.85": "block-1.85", "block-1.85-alpha-0.2": "block-1.85"}
+
+
+def trial_split(result: dict, c: dict) -> tuple[float, float]:
+    """(the state mix's prediction, measured / prediction) of one trial's stable period."""
+    mix = state_mix(c, stats.shares(result), result["values"])["performance"]
+    return mix, stats.performance(result) / mix
+
+
+def measure(run: Path, c: dict) -> dict:
+    """Per phase and group: the mix, the efficiency and the performance, described over the trials."""
+    out = {}
+    for phase in PHASES:
+        for group in GROUPS:
+            results = [json.loads(p.read_text()) for p in sorted((run / phase / group).glob("trial-*/result.json"))]
+            if not results:
+                continue
+            split = [trial_split(r, c) for r in results]
+            out[f"{phase}/{group}"] = {"mix": [m for m, _ in split], "efficiency": [e for _, e in split],
+                                       "performance": [stats.performance(r) for r in results]}
+    return out
+
+
+def line(name: str, values: list[float]) -> str:
+    d = stats.describe(values)
+    return f"{name} {d['mean']:.3f} +- {d['sd']:.3f}"
+
+
+def paper_shares(phase: str) -> dict[str, float]:
+    """The paper's learners' mean time in each state h:l (its Tables 1-4)."""
+    table = stats.PAPER_TABLES[phase]
+    robots = table["robots"]
+    return {f"{h}:{robots - h}": share for h, share in enumerate(table["A"]["mean"])}
+
+
+if __name__ == "__main__":
+    root = Path(__file__).resolve().parents[1]
+    for name in sys.argv[1:] or list(RUNS):
+        c = load_calibration(root / RUNS.get(name, name) / "calibration.json")
+        for key, v in measure(root / name, c).items():
+            print(f"{name} {key} (n={len(v['mix'])}): {line('state mix predicts', v['mix'])}, "
+                  f"{line('efficiency', v['efficiency'])}, {line('measured', v['performance'])}")
+        groups = measure(root / name, c)
+        if "vacancy/vc" in groups:
+            need = stats.describe(groups["vacancy/static"]["performance"])["mean"] / stats.describe(
+                groups["vacancy/vc"]["efficiency"])["mean"]
+            test = stats.welch(groups["vacancy/vc"]["efficiency"], groups["vacancy/static"]["efficiency"])
+            print(f"  vacancy: learners' efficiency against static's, Welch p = {test['p']:.2g}; at the learners' "
+                  f"efficiency, beating the static group needs a state mix above {need:.2f}")
+            paper = state_mix(c, paper_shares("vacancy"), (17.0, 14.0))["performance"]
+            print(f"  the paper's Table 2 learners' states, scored by this world's c(n, m): {paper:.2f}")
+
