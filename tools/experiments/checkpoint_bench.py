@@ -1,9 +1,16 @@
 """`vchain bench --checkpoints`: what an in-process trial's checkpoints cost (a snapshot every CHECKPOINT_EVERY_S
-simulated s, as every trial of the engine keeps), against the same trial without, alternating, same seed."""
+simulated s, as every trial of the engine keeps), against the same trial without, alternating, same seed.
+
+With --instructions, each trial runs in its own process under valgrind's callgrind, which counts the instructions
+it executes: the same count on a busy shared machine as on an idle one, where wall and CPU time move by more than
+the cost measured. It does not see what the cache or the disk add."""
 from __future__ import annotations
 
+import re
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -11,6 +18,8 @@ from pathlib import Path
 from tools.experiments.trials import CHECKPOINT_EVERY_S, RESULT_FILE, TrialSpec, run_trial
 
 ROBOTS = 6
+BASE_SECONDS = 30.0   # the short trial whose count is the fixed cost of a process: imports, set-up, files
+COLLECTED = re.compile(r"Collected\s*:\s*(\d+)")
 
 
 class CheckpointBenchError(RuntimeError):
@@ -74,3 +83,69 @@ def format_summary(s: dict) -> str:
             f"  wall  {s['wall_s_with']:.2f} s with, {s['wall_s_without']:.2f} s without: {s['cost_pct']:+.2f}%"
             f" (pairs: {', '.join(f'{p:+.2f}' for p in s['cost_pct_per_pair'])})\n"
             f"  CPU   {s['cpu_s_with']:.2f} s with, {s['cpu_s_without']:.2f} s without: {s['cpu_cost_pct']:+.2f}%")
+
+
+def count_instructions(sim_seconds: float, seed: int, every_s: float = CHECKPOINT_EVERY_S,
+                       say=lambda text: None) -> dict:
+    """Instructions of the trial with and without checkpoints, each in its own process under callgrind, less
+    those of a BASE_SECONDS trial without (what every process costs before and after its trial). A first run
+    fills numba's cache for the CPU valgrind presents, which a process outside valgrind never does."""
+    if shutil.which("valgrind") is None:
+        raise CheckpointBenchError("--instructions needs valgrind (callgrind) on the PATH")
+    scratch = Path(tempfile.mkdtemp(prefix="vchain-bench-instructions-"))
+    try:
+        runs = [("warm-up", BASE_SECONDS, every_s), ("base", BASE_SECONDS, None),
+                ("without", sim_seconds, None), ("with", sim_seconds, every_s)]
+        counts, results = {}, {}
+        for name, seconds, every in runs:
+            counts[name], results[name] = _callgrind(scratch, name, seconds, seed, every)
+            say(f"{name}: {seconds:g} simulated s{'' if every is None else f', a snapshot every {every:g} s'}, "
+                f"{counts[name]:,} instructions")
+        if results["with"] != results["without"]:
+            raise CheckpointBenchError("trials with and without checkpoints wrote different result.json")
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return instruction_summary(counts, sim_seconds, every_s)
+
+
+def _callgrind(scratch: Path, name: str, seconds: float, seed: int, every_s: float | None) -> tuple[int, bytes]:
+    out = scratch / "trial"   # one directory: result.json names it
+    shutil.rmtree(out, ignore_errors=True)
+    log = scratch / f"{name}.log"
+    argv = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={scratch / name}.out", f"--log-file={log}",
+            sys.executable, "-m", "tools.experiments.checkpoint_bench", str(seconds), str(seed), str(every_s or 0),
+            str(out)]
+    done = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise CheckpointBenchError(f"the {name} trial under valgrind exited {done.returncode}: {last}")
+    return collected(log.read_text()), (out / RESULT_FILE).read_bytes()
+
+
+def collected(log: str) -> int:
+    """The instruction count of a callgrind log ("Collected : N")."""
+    found = COLLECTED.search(log)
+    if found is None:
+        raise CheckpointBenchError("callgrind's log holds no instruction count")
+    return int(found.group(1))
+
+
+def instruction_summary(counts: dict[str, int], sim_seconds: float, every_s: float) -> dict:
+    trial = counts["without"] - counts["base"]
+    return {"measure": "checkpoint instructions", "robots": ROBOTS, "sim_seconds": sim_seconds, "every_s": every_s,
+            "snapshots": int(sim_seconds // every_s), "base_seconds": BASE_SECONDS, "instructions": dict(counts),
+            "trial_instructions": trial, "cost_pct": round(100.0 * (counts["with"] - counts["without"]) / trial, 3)}
+
+
+def format_instructions(s: dict) -> str:
+    n = s["instructions"]
+    return (f"checkpoints of an in-process trial ({s['robots']} robots, {s['sim_seconds']:g} simulated s, a snapshot "
+            f"every {s['every_s']:g} s: {s['snapshots']}), instructions under callgrind:\n"
+            f"  with {n['with']:,}, without {n['without']:,}, a {s['base_seconds']:g} s trial {n['base']:,}\n"
+            f"  cost {s['cost_pct']:+.3f}% of the trial's own {s['trial_instructions']:,} "
+            f"(without, less the {s['base_seconds']:g} s trial)")
+
+
+if __name__ == "__main__":   # one trial, for count_instructions: SECONDS SEED EVERY_S (0: none) OUT
+    seconds, seed, every, out = float(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), Path(sys.argv[4])
+    run_trial(_spec(seconds, seed, out), checkpoint_every_s=every or None)

@@ -27,3 +27,20 @@ def test_the_command_prints_json_and_refuses_the_other_benches_options():
     result = vchain("bench", "--checkpoints", "--sim-seconds", "40", "--repeats", "1", "--json", check=True)
     assert json.loads(result.stdout)["measure"] == "checkpoint cost"
     assert_one_line_error(vchain("bench", "--checkpoints", "--engine"), "--engine is not for --checkpoints")
+
+
+def test_an_instruction_count_is_read_from_callgrinds_log_and_the_fixed_cost_subtracted():
+    log = "==61== Events    : Ir\n==61== Collected : 22693911250\n==61==\n==61== I   refs:      22,693,911,250\n"
+    assert checkpoints.collected(log) == 22693911250
+    with pytest.raises(checkpoints.CheckpointBenchError):
+        checkpoints.collected("==61== no count here\n")
+    counts = {"warm-up": 9, "base": 1_000, "without": 101_000, "with": 101_500}
+    summary = checkpoints.instruction_summary(counts, 1800.0, 600.0)
+    assert summary["trial_instructions"] == 100_000 and summary["cost_pct"] == 0.5 and summary["snapshots"] == 3
+    assert "cost +0.500% of the trial's own 100,000" in checkpoints.format_instructions(summary)
+
+
+def test_instructions_is_only_for_checkpoints_and_takes_no_repeats():
+    assert_one_line_error(vchain("bench", "--instructions"), "--instructions is for --checkpoints")
+    assert_one_line_error(vchain("bench", "--checkpoints", "--instructions", "--repeats", "3"),
+                          "--repeats is not for --instructions")

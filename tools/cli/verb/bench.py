@@ -63,6 +63,10 @@ def add_arguments(parser) -> None:
                              "simulated s, as the engine's trials keep): six learners over --sim-seconds (default "
                              "7200), medians of --repeats (default 3) alternating pairs with and without, in %%; "
                              "the two must write the same result.json")
+    parser.add_argument("--instructions", action="store_true",
+                        help="with --checkpoints: count the instructions of each trial under valgrind's callgrind "
+                             "instead of timing it (the same count on a busy machine; about 50 times slower, so "
+                             "--sim-seconds defaults to 1800), as a %% of the trial's own, less a 30 s trial's")
     engine = parser.add_argument_group("trials per hour (--engine)")
     engine.add_argument("--engine", action="store_true",
                         help="measure trials per hour through the trial engine against bare processes instead; "
@@ -125,17 +129,27 @@ def checkpoints_main(args) -> int:
     given = [name for name in (*TICKS_ONLY, "trials", "jobs", "engine", "marl") if getattr(args, name)]
     if given:
         raise UsageError(f"--{given[0].replace('_', '-')} is not for --checkpoints")
+    def say(text: str) -> None:
+        print(f"bench: {text}", file=sys.stderr, flush=True)
+
+    if args.instructions and args.repeats:
+        raise UsageError("--repeats is not for --instructions: a count is the same every run")
     try:
-        summary = checkpoints.measure(args.sim_seconds or 7200.0, args.repeats or 3, args.seed,
-                                      say=lambda text: print(f"bench: {text}", file=sys.stderr, flush=True))
+        if args.instructions:
+            summary = checkpoints.count_instructions(args.sim_seconds or 1800.0, args.seed, say=say)
+        else:
+            summary = checkpoints.measure(args.sim_seconds or 7200.0, args.repeats or 3, args.seed, say=say)
     except checkpoints.CheckpointBenchError as exc:
         print(f"vchain bench: error: {exc}", file=sys.stderr)
         return 1
-    print(json.dumps(summary) if args.json else checkpoints.format_summary(summary))
+    formatted = checkpoints.format_instructions if args.instructions else checkpoints.format_summary
+    print(json.dumps(summary) if args.json else formatted(summary))
     return 0
 
 
 def main(args) -> int:
+    if args.instructions and not args.checkpoints:
+        raise UsageError("--instructions is for --checkpoints")
     if args.checkpoints:
         return checkpoints_main(args)
     if args.marl:
