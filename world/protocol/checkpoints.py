@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import pickle
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -127,7 +128,7 @@ class ArrayStore:
     def __init__(self, path: Path, fresh: bool = False):
         self.path = Path(path)
         self._fresh = fresh   # empty the file at the first write: the run starts from nothing
-        self._file = None
+        self._file: BinaryIO | None = None
         self._unsynced = False
         self._written: dict[int, tuple[np.ndarray, tuple]] = {}   # id -> (the array, kept so the id stays its, where)
 
@@ -147,7 +148,7 @@ class ArrayStore:
         return where
 
     def sync(self) -> None:
-        if self._unsynced:
+        if self._unsynced and self._file is not None:
             self._file.flush()
             os.fsync(self._file.fileno())
             self._unsynced = False
