@@ -11,7 +11,8 @@ from tools.experiments.allocation import load_calibration, state_mix
 PHASES = ("initial", "vacancy")
 GROUPS = ("vc", "random", "static")
 # the runs and the calibration each one's c(n, m) comes from
-RUNS = {"paper-2026-12-22": "paper-2026-12-22", "block-1.85": "block-1.85", "block-1.85-alpha-0.2": "block-1.85"}
+RUNS = {"paper-2026-12-22": "paper-2026-12-22", "block-1.85": "block-1.85", "block-1.85-alpha-0.2": "block-1.85",
+        "block-1.85-t20": "block-1.85-t20"}
 
 
 def trial_split(result: dict, c: dict) -> tuple[float, float]:
