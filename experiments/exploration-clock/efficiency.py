@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 
 from tools.experiments import stats
 from tools.experiments.allocation import load_calibration, state_mix
+from tools.experiments.trials import load_events
+from world.protocol.messages import ArrivalEvent
 
 PHASES = ("initial", "vacancy")
 GROUPS = ("vc", "random", "static")
@@ -33,6 +36,29 @@ def measure(run: Path, c: dict) -> dict:
             out[f"{phase}/{group}"] = {"mix": [m for m, _ in split], "efficiency": [e for _, e in split],
                                        "performance": [stats.performance(r) for r in results]}
     return out
+
+
+def legs(run: Path, phase: str, group: str) -> Counter:
+    """Deliveries in the stable period by (the circuit of the robot's last pick-up, the circuit delivered on)."""
+    counts: Counter = Counter()
+    for trial in sorted((run / phase / group).glob("trial-*")):
+        stable_ns = json.loads((trial / "result.json").read_text())["spec"]["stable_start"] * 1e9
+        picked: dict[str, int] = {}
+        for e in load_events(trial):
+            if not isinstance(e, ArrivalEvent):
+                continue
+            if not e.delivery:
+                picked[e.robot_id] = e.circuit
+            elif e.stamp_ns >= stable_ns and e.robot_id in picked:
+                counts[picked[e.robot_id], e.circuit] += 1
+    return counts
+
+
+def legs_line(counts: Counter) -> str:
+    total = sum(counts.values())
+    cross = sum(n for (a, b), n in counts.items() if a != b)
+    split = ", ".join(f"{a}->{b} {100 * n / total:.1f}%" for (a, b), n in sorted(counts.items()))
+    return f"{total} deliveries, {100 * cross / total:.1f}% after a pick-up on the other circuit ({split})"
 
 
 def line(name: str, values: list[float]) -> str:
@@ -63,4 +89,6 @@ if __name__ == "__main__":
                   f"efficiency, beating the static group needs a state mix above {need:.2f}")
             paper = state_mix(c, paper_shares("vacancy"), (17.0, 14.0))["performance"]
             print(f"  the paper's Table 2 learners' states, scored by this world's c(n, m): {paper:.2f}")
+            for group in GROUPS:
+                print(f"  vacancy/{group} stable period: {legs_line(legs(root / name, 'vacancy', group))}")
 
