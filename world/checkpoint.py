@@ -151,6 +151,7 @@ def write_snapshot(path: Path, snapshot: dict, store: checkpoints.ArrayStore | N
     (checkpoints.arrays_file(path) beside it), the journal's packed steps are written there once each."""
     checkpoints.write_atomically(path, snapshot, store)
 
+
 def read_snapshot(path: Path) -> dict:
     """A snapshot written by write_snapshot (only ever one of ours: see the module docstring)."""
     try:

@@ -77,10 +77,10 @@ if __name__ == "__main__":
     root = Path(__file__).resolve().parents[1]
     for name in sys.argv[1:] or list(RUNS):
         c = load_calibration(root / RUNS.get(name, name) / "calibration.json")
-        for key, v in measure(root / name, c).items():
+        groups = measure(root / name, c)
+        for key, v in groups.items():
             print(f"{name} {key} (n={len(v['mix'])}): {line('state mix predicts', v['mix'])}, "
                   f"{line('efficiency', v['efficiency'])}, {line('measured', v['performance'])}")
-        groups = measure(root / name, c)
         if "vacancy/vc" in groups:
             need = stats.describe(groups["vacancy/static"]["performance"])["mean"] / stats.describe(
                 groups["vacancy/vc"]["efficiency"])["mean"]

@@ -94,7 +94,7 @@ def count_instructions(sim_seconds: float, seed: int, every_s: float = CHECKPOIN
         raise CheckpointBenchError("--instructions needs valgrind (callgrind) on the PATH")
     scratch = Path(tempfile.mkdtemp(prefix="vchain-bench-instructions-"))
     try:
-        runs = [("warm-up", BASE_SECONDS, every_s), ("base", BASE_SECONDS, None),
+        runs = [("warm-up", BASE_SECONDS, None), ("base", BASE_SECONDS, None),
                 ("without", sim_seconds, None), ("with", sim_seconds, every_s)]
         counts, results = {}, {}
         for name, seconds, every in runs:

@@ -245,7 +245,7 @@ def run_phase(phase: Phase, options: ExperimentOptions, engine: Engine) -> list[
         results = engine.run(specs, desc=f"{phase.name} ({phase.section})", resume=options.resume)
     except ResumeMismatch as exc:
         raise InputError(str(exc)) from None
-    meta["wall_seconds"] = float(earlier.get("wall_seconds") or 0.0) + time.monotonic() - started
+    meta["wall_seconds"] = earlier.get("wall_seconds", 0.0) + time.monotonic() - started
     meta["failures"] = len(failures(results))
     (options.out / phase.name / "experiment.json").write_text(json.dumps(meta, indent=1))
     if phase.name == "calibrate":
@@ -260,7 +260,10 @@ def earlier_record(meta_path: Path) -> dict:
         record = json.loads(meta_path.read_text())
     except (OSError, ValueError):
         return {}
-    return record if isinstance(record, dict) else {}
+    if not isinstance(record, dict):
+        return {}
+    wall = record.get("wall_seconds")
+    return {**record, "wall_seconds": float(wall) if isinstance(wall, int | float) else 0.0}
 
 
 SITTING_KEYS = ("command", "jobs", "started", "machine", "code")

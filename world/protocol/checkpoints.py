@@ -158,7 +158,7 @@ class ArrayStore:
             self._file.close()
             self._file = None
 
-    def _open(self):
+    def _open(self) -> BinaryIO:
         if self._file is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb" if self._fresh else "ab")
@@ -181,7 +181,7 @@ class _StoreReadingUnpickler(pickle.Unpickler):
     def __init__(self, file, directory: Path):
         super().__init__(file)
         self.directory = directory
-        self._stores: dict[str, object] = {}
+        self._stores: dict[str, BinaryIO] = {}
 
     def load(self):
         try:
