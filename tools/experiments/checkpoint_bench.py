@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import math
 import statistics
 import subprocess
 import sys
@@ -70,11 +71,28 @@ def _summary(runs: dict, sim_seconds: float, every_s: float, repeats: int) -> di
         return round(100.0 * (median("with", k) / median("without", k) - 1.0), 2)
 
     pairs = [round(100.0 * (w[0] / o[0] - 1.0), 2) for w, o in zip(runs["with"], runs["without"])]
+    mean, low, high = paired_cost(runs, 0)
+    cpu_mean, cpu_low, cpu_high = paired_cost(runs, 1)
     return {"measure": "checkpoint cost", "robots": ROBOTS, "sim_seconds": sim_seconds, "every_s": every_s,
             "snapshots": int(sim_seconds // every_s), "repeats": repeats,
             "wall_s_with": round(median("with", 0), 3), "wall_s_without": round(median("without", 0), 3),
             "cpu_s_with": round(median("with", 1), 3), "cpu_s_without": round(median("without", 1), 3),
-            "cost_pct": cost(0), "cpu_cost_pct": cost(1), "cost_pct_per_pair": pairs}
+            "cost_pct": cost(0), "cpu_cost_pct": cost(1), "cost_pct_per_pair": pairs,
+            "paired_cost_pct": mean, "paired_cost_ci95": [low, high],
+            "paired_cpu_cost_pct": cpu_mean, "paired_cpu_cost_ci95": [cpu_low, cpu_high]}
+
+
+def paired_cost(runs: dict, k: int) -> tuple[float, float, float]:
+    """The cost in % as the geometric mean of the pairs' ratios, with its 95% t interval: a pair runs back to back,
+    so the machine's slow drifts cancel within it, and the interval says whether the pairs measured enough."""
+    from scipy import stats
+    logs = [math.log(w[k] / o[k]) for w, o in zip(runs["with"], runs["without"])]
+    if len(logs) < 2:
+        only = round(100.0 * math.expm1(logs[0]), 2)
+        return only, only, only
+    low, high = stats.ttest_1samp(logs, 0.0).confidence_interval(0.95)
+    mean, low, high = (round(100.0 * math.expm1(x), 2) for x in (statistics.fmean(logs), low, high))
+    return mean, low, high
 
 
 def format_summary(s: dict) -> str:
@@ -82,7 +100,13 @@ def format_summary(s: dict) -> str:
             f"every {s['every_s']:g} s: {s['snapshots']}), medians of {s['repeats']} alternating pairs:\n"
             f"  wall  {s['wall_s_with']:.2f} s with, {s['wall_s_without']:.2f} s without: {s['cost_pct']:+.2f}%"
             f" (pairs: {', '.join(f'{p:+.2f}' for p in s['cost_pct_per_pair'])})\n"
-            f"  CPU   {s['cpu_s_with']:.2f} s with, {s['cpu_s_without']:.2f} s without: {s['cpu_cost_pct']:+.2f}%")
+            f"  CPU   {s['cpu_s_with']:.2f} s with, {s['cpu_s_without']:.2f} s without: {s['cpu_cost_pct']:+.2f}%\n"
+            f"  pairs' geometric mean: wall {s['paired_cost_pct']:+.2f}% (95% CI {_interval(s['paired_cost_ci95'])}), "
+            f"CPU {s['paired_cpu_cost_pct']:+.2f}% (95% CI {_interval(s['paired_cpu_cost_ci95'])})")
+
+
+def _interval(bounds: list[float]) -> str:
+    return f"{bounds[0]:+.2f} to {bounds[1]:+.2f}%"
 
 
 def count_instructions(sim_seconds: float, seed: int, every_s: float = CHECKPOINT_EVERY_S,
