@@ -16,6 +16,7 @@ from world import protocol as wire
 from world.protocol.scenario import SINK, SOURCE, Scenario
 
 CONTROLLERS = ("vc", "random", "static")
+LANE_ROUTES = ("circuit", "pickup")   # the navigation.route values that drive by a circuit's lane
 
 
 def actions_of(scenario: Scenario) -> list[Action]:
@@ -71,7 +72,11 @@ class Agent:
                                   scenario.avoidance.avoid_distance)
         routes = route_map(scenario.arena.walls, scenario.arena.width, scenario.arena.height)
         self.route = Route(routes)
-        self._lanes = _lanes(scenario, routes) if scenario.navigation.route == "circuit" else {}
+        self._lanes = _lanes(scenario, routes) if scenario.navigation.route in LANE_ROUTES else {}
+        # "pickup": a loaded robot keeps to the lane of the source it loaded at, so a change of circuit at the
+        # sink decision crosses over at the end instead of driving the other corridor one way
+        self._load_keeps_lane = scenario.navigation.route == "pickup"
+        self.last_source: int | None = None   # the beacon id of the source headed for last ("pickup" only)
         self.motor = MotorState()
         self.tally = Tally()
         self.action: Action | None = None
@@ -90,7 +95,7 @@ class Agent:
         if self.due(obs):
             action, status = self._decide(obs)
         assert action is not None   # due() holds while no behaviour runs
-        goal = self.route.waypoint(obs.pose, self._positions[action.beacon_id], self._lanes.get(action.beacon_id))
+        goal = self.route.waypoint(obs.pose, self._positions[action.beacon_id], self._lane(action))
         linear, angular, low_level = approach(obs, action.beacon_id, goal, self.laser, self.limits,
                                               self.motor, self.rng)
         self._count_avoidance(obs)
@@ -100,6 +105,14 @@ class Agent:
         command = wire.Command(obs.tick, obs.stamp_ns, self.robot_id, linear, angular, action.beacon_id,
                                behaviour)
         return command, status
+
+    def _lane(self, action: Action) -> Lane | None:
+        if self._load_keeps_lane:
+            if action.role == SOURCE:
+                self.last_source = action.beacon_id
+            elif self.last_source is not None:
+                return self._lanes[self.last_source]
+        return self._lanes.get(action.beacon_id)
 
     def due(self, obs: wire.Observation) -> bool:
         """Whether this observation is a decision point: an arrival, no behaviour yet, or one of the wrong role.

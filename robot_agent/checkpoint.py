@@ -36,6 +36,7 @@ def agent_snapshot(agent: Agent) -> dict:
         "action": None if agent.action is None else agent.action.index,
         "state": agent.state,
         "route": agent.route.snapshot(),
+        "last_source": agent.last_source,
     }
 
 
@@ -53,6 +54,7 @@ def restore_agent(agent: Agent, snapshot: dict) -> None:
     agent.action = None if snapshot["action"] is None else agent.actions[snapshot["action"]]
     agent.state = snapshot["state"]
     agent.route.restore(snapshot["route"])
+    agent.last_source = snapshot.get("last_source")   # absent from the snapshots of code before the "pickup" route
 
 
 def _check(agent: Agent, snapshot: dict) -> None:

@@ -350,3 +350,48 @@ def test_escape_respects_the_limits_of_a_slow_robot():
     assert commands[-1][2] == ESCAPE
     for linear, angular, _ in commands:
         assert abs(linear) <= slow.max_speed and abs(angular) <= slow.max_turn_rate
+
+
+# ---------------------------------------------------------------- the "pickup" route
+def ends_agent(route: str) -> Agent:
+    from world.protocol.scenario import from_dict
+
+    scenario = from_dict({"layout": {"kind": "block", "corridor_width": 1.85, "beacons": "ends"},
+                          "navigation": {"route": route}})
+    return Agent("r0", scenario, Static(actions_of(scenario), 1), np.random.default_rng(0))
+
+
+def heading_for_sink_2(agent: Agent, source: int) -> tuple[float, float]:
+    """Where the agent heads just after loading at `source` (beacon id) and choosing circuit 2's sink."""
+    actions = {a.beacon_id: a for a in agent.actions}
+    sink_2 = next(b.id for b in agent.scenario.beacons if b.circuit == 2 and b.role == SINK)
+    at = agent.scenario.beacon(source)
+    agent.action = actions[source]
+    agent.step(observation(0, carrying=False, pose=(at.x + 0.3, at.y, 0.0)))   # on the way to the source
+    agent.action = actions[sink_2]
+    return agent.route.waypoint((at.x + 0.3, at.y, 0.0), (agent.scenario.beacon(sink_2).x,
+                                agent.scenario.beacon(sink_2).y), agent._lane(agent.action))
+
+
+@pytest.mark.parametrize("route, corridor", [("circuit", 2), ("pickup", 1)])
+def test_loaded_at_source_1_for_sink_2_the_pickup_route_keeps_to_corridor_1_and_the_circuit_route_does_not(
+        route, corridor):
+    agent = ends_agent(route)
+    source_1 = next(b.id for b in agent.scenario.beacons if b.circuit == 1 and b.role == SOURCE)
+    _, y = heading_for_sink_2(agent, source_1)
+    start_y = agent.scenario.beacon(source_1).y
+    assert (y > start_y + 0.5) if corridor == 1 else (y < start_y - 0.5)   # north to corridor 1, south to 2
+    if route == "pickup":
+        assert agent.last_source == source_1
+
+
+def test_bound_for_a_source_the_pickup_route_drives_that_sources_corridor_as_the_circuit_route_does():
+    pickup, circuit = ends_agent("pickup"), ends_agent("circuit")
+    sink_2 = next(b for b in pickup.scenario.beacons if b.circuit == 2 and b.role == SINK)
+    source_1 = next(b for b in pickup.scenario.beacons if b.circuit == 1 and b.role == SOURCE)
+    ways = []
+    for agent in (pickup, circuit):
+        agent.action = next(a for a in agent.actions if a.beacon_id == source_1.id)
+        ways.append(agent.route.waypoint((sink_2.x - 0.3, sink_2.y, math.pi), (source_1.x, source_1.y),
+                                         agent._lane(agent.action)))
+    assert ways[0] == ways[1] and ways[0][1] > sink_2.y + 0.5   # north, to corridor 1's east mouth

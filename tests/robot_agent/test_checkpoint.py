@@ -58,3 +58,14 @@ def test_a_snapshot_of_another_robot_or_controller_is_refused():
         restore_agent(fresh("vc", robot_id="r1"), snapshot)
     with pytest.raises(AgentSnapshotError, match="random"):
         restore_agent(fresh("random"), snapshot)
+
+
+def test_a_restored_pickup_route_agent_keeps_the_source_it_loaded_at():
+    from tests.robot_agent.test_agent import ends_agent, heading_for_sink_2
+
+    original = ends_agent("pickup")
+    source_2 = next(b.id for b in original.scenario.beacons if b.circuit == 2 and b.role == "source")
+    heading_for_sink_2(original, source_2)
+    restored = ends_agent("pickup")
+    restore_agent(restored, pickle.loads(pickle.dumps(agent_snapshot(original))))
+    assert restored.last_source == original.last_source == source_2

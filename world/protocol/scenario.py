@@ -146,11 +146,14 @@ class Avoidance:
 class Navigation:
     """How target-location approach finds its way round the known map (robot_agent/routes.py). "shortest": the
     shortest way round the inner walls; "circuit": to a target of another circuit by that circuit's lane (its
-    corridor), so that a change of circuit senses the avoidances of the circuit it goes to."""
+    corridor), so that a change of circuit senses the avoidances of the circuit it goes to; "pickup": as "circuit"
+    to a source, and to a sink by the lane of the source the robot loaded at, so that a change of circuit at the
+    sink decision keeps to the loaded robot's corridor and crosses over at the end, and no two circuits' legs make
+    a one-way loop through both corridors."""
     route: str = "shortest"
 
 
-ROUTES = ("shortest", "circuit")
+ROUTES = ("shortest", "circuit", "pickup")
 
 
 @dataclass(frozen=True)
@@ -398,8 +401,8 @@ def _apply_layout(scenario: Scenario, table: dict) -> Scenario:
         if not 0 < layout.beacon_spacing < a.height - 2 * layout.corridor_width:
             raise ScenarioError(f"layout.beacon_spacing: must be in (0, {a.height - 2 * layout.corridor_width:g}) "
                                 f"(the block's end), got {layout.beacon_spacing:g}")
-        if scenario.navigation.route != "circuit":
-            raise ScenarioError('layout.beacons = "ends" needs navigation.route = "circuit": by the shortest '
+        if scenario.navigation.route not in ("circuit", "pickup"):
+            raise ScenarioError('layout.beacons = "ends" needs navigation.route "circuit" or "pickup": by the shortest '
                                 'route a leg could take either corridor, and the circuits would share them')
     made = block_layout(a.width, a.height, layout)
     given = {"arena.walls": "walls" in table.get("arena", {}), "beacons": "beacons" in table,
