@@ -1,14 +1,16 @@
 """`vchain bench --checkpoints`: what an in-process trial's checkpoints cost (a snapshot every CHECKPOINT_EVERY_S
 simulated s, as every trial of the engine keeps), against the same trial without, alternating, same seed.
 
-With --instructions, each trial runs in its own process under valgrind's callgrind, which counts the instructions
-it executes: the same count on a busy shared machine as on an idle one, where wall and CPU time move by more than
-the cost measured. It does not see what the cache or the disk add."""
+With --instructions, each trial runs in its own process under valgrind's callgrind with its cache simulation,
+which counts the instructions it executes and its simulated cache misses: the same counts on a busy shared machine
+as on an idle one, where wall and CPU time move by more than the cost measured. The misses weigh in through an
+estimate of cycles (ESTIMATED_CYCLES); what the disk adds stays unseen."""
 from __future__ import annotations
 
+import json
+import math
 import re
 import shutil
-import math
 import statistics
 import subprocess
 import sys
@@ -20,7 +22,10 @@ from tools.experiments.trials import CHECKPOINT_EVERY_S, RESULT_FILE, TrialSpec,
 
 ROBOTS = 6
 BASE_SECONDS = 30.0   # the short trial whose count is the fixed cost of a process: imports, set-up, files
-COLLECTED = re.compile(r"Collected\s*:\s*(\d+)")
+COLLECTED = re.compile(r"Collected\s*:\s*([\d ]+)")
+EVENTS = re.compile(r"Events\s*:\s*([\w ]+)")
+# pythonspeed.com/articles/consistent-benchmarking-in-ci/: an L1 hit costs 1, a last-level hit 5, memory 35
+ESTIMATED_CYCLES = "L1 hits + 5 LL hits + 35 memory accesses"
 
 
 class CheckpointBenchError(RuntimeError):
@@ -111,20 +116,23 @@ def _interval(bounds: list[float]) -> str:
 
 def count_instructions(sim_seconds: float, seed: int, every_s: float = CHECKPOINT_EVERY_S,
                        say=lambda text: None) -> dict:
-    """Instructions of the trial with and without checkpoints, each in its own process under callgrind, less
-    those of a BASE_SECONDS trial without (what every process costs before and after its trial). A first run
-    fills numba's cache for the CPU valgrind presents, which a process outside valgrind never does."""
+    """Instructions and estimated cycles of the trial with and without checkpoints, each in its own process under
+    callgrind, less those of a BASE_SECONDS trial without (what every process costs before and after its trial).
+    A first run fills numba's cache for the CPU valgrind presents, which a process outside valgrind never does; the
+    two long trials then run at once, since a count does not depend on what else the machine runs."""
     if shutil.which("valgrind") is None:
         raise CheckpointBenchError("--instructions needs valgrind (callgrind) on the PATH")
     scratch = Path(tempfile.mkdtemp(prefix="vchain-bench-instructions-"))
     try:
-        runs = [("warm-up", BASE_SECONDS, None), ("base", BASE_SECONDS, None),
-                ("without", sim_seconds, None), ("with", sim_seconds, every_s)]
         counts, results = {}, {}
-        for name, seconds, every in runs:
-            counts[name], results[name] = _callgrind(scratch, name, seconds, seed, every)
-            say(f"{name}: {seconds:g} simulated s{'' if every is None else f', a snapshot every {every:g} s'}, "
-                f"{counts[name]:,} instructions")
+        for batch in ([("warm-up", BASE_SECONDS, None)], [("base", BASE_SECONDS, None)],
+                      [("without", sim_seconds, None), ("with", sim_seconds, every_s)]):
+            running = [(name, seconds, every, _start_callgrind(scratch, name, seconds, seed, every))
+                       for name, seconds, every in batch]
+            for name, seconds, every, process in running:
+                counts[name], results[name] = _finish_callgrind(scratch, name, process)
+                say(f"{name}: {seconds:g} simulated s{'' if every is None else f', a snapshot every {every:g} s'}, "
+                    f"{counts[name]['Ir']:,} instructions, {estimated_cycles(counts[name]):,} estimated cycles")
         if results["with"] != results["without"]:
             raise CheckpointBenchError("trials with and without checkpoints wrote different result.json")
     finally:
@@ -132,42 +140,75 @@ def count_instructions(sim_seconds: float, seed: int, every_s: float = CHECKPOIN
     return instruction_summary(counts, sim_seconds, every_s)
 
 
-def _callgrind(scratch: Path, name: str, seconds: float, seed: int, every_s: float | None) -> tuple[int, bytes]:
-    out = scratch / "trial"   # one directory: result.json names it
+def _start_callgrind(scratch: Path, name: str, seconds: float, seed: int, every_s: float | None) -> subprocess.Popen:
+    out = scratch / f"trial-{name}"   # result.json names its directory: the two compared share one name below
     shutil.rmtree(out, ignore_errors=True)
-    log = scratch / f"{name}.log"
-    argv = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={scratch / name}.out", f"--log-file={log}",
-            sys.executable, "-m", "tools.experiments.checkpoint_bench", str(seconds), str(seed), str(every_s or 0),
-            str(out)]
-    done = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
-    if done.returncode != 0:
-        last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise CheckpointBenchError(f"the {name} trial under valgrind exited {done.returncode}: {last}")
-    return collected(log.read_text()), (out / RESULT_FILE).read_bytes()
+    argv = ["valgrind", "--tool=callgrind", "--cache-sim=yes", f"--callgrind-out-file={scratch / name}.out",
+            f"--log-file={scratch / name}.log", sys.executable, "-m", "tools.experiments.checkpoint_bench",
+            str(seconds), str(seed), str(every_s or 0), str(out)]
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+
+
+def _finish_callgrind(scratch: Path, name: str, process: subprocess.Popen) -> tuple[dict[str, int], bytes]:
+    _, stderr = process.communicate()
+    if process.returncode != 0:
+        last = (stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise CheckpointBenchError(f"the {name} trial under valgrind exited {process.returncode}: {last}")
+    result = json.loads((scratch / f"trial-{name}" / RESULT_FILE).read_text())
+    result["spec"].pop("out_dir", None)
+    return events((scratch / f"{name}.log").read_text()), json.dumps(result, sort_keys=True).encode()
 
 
 def collected(log: str) -> int:
-    """The instruction count of a callgrind log ("Collected : N")."""
-    found = COLLECTED.search(log)
+    """The instruction count of a callgrind log ("Collected : N ...", instructions first)."""
+    return events(log)["Ir"]
+
+
+def events(log: str) -> dict[str, int]:
+    """Every event count of a callgrind log by its name ("Events : Ir Dr ...", "Collected : N N ...")."""
+    found, names = COLLECTED.search(log), EVENTS.search(log)
     if found is None:
         raise CheckpointBenchError("callgrind's log holds no instruction count")
-    return int(found.group(1))
+    counts = [int(n) for n in found.group(1).split()]
+    return dict(zip(names.group(1).split() if names else ["Ir"], counts))
 
 
-def instruction_summary(counts: dict[str, int], sim_seconds: float, every_s: float) -> dict:
-    trial = counts["without"] - counts["base"]
+def estimated_cycles(ev: dict[str, int]) -> int:
+    """ESTIMATED_CYCLES from the cache simulation's counts (the instruction count alone without them)."""
+    if "DLmw" not in ev:
+        return ev["Ir"]
+    memory = ev["ILmr"] + ev["DLmr"] + ev["DLmw"]
+    last_level = ev["I1mr"] + ev["D1mr"] + ev["D1mw"] - memory
+    l1 = ev["Ir"] + ev["Dr"] + ev["Dw"] - last_level - memory
+    return l1 + 5 * last_level + 35 * memory
+
+
+def instruction_summary(counts: dict[str, dict[str, int]], sim_seconds: float, every_s: float) -> dict:
+    def cost(measure) -> tuple[int, float]:
+        trial = measure(counts["without"]) - measure(counts["base"])
+        return trial, round(100.0 * (measure(counts["with"]) - measure(counts["without"])) / trial, 3)
+
+    trial, cost_pct = cost(lambda ev: ev["Ir"])
+    cycles, cycles_pct = cost(estimated_cycles)
     return {"measure": "checkpoint instructions", "robots": ROBOTS, "sim_seconds": sim_seconds, "every_s": every_s,
-            "snapshots": int(sim_seconds // every_s), "base_seconds": BASE_SECONDS, "instructions": dict(counts),
-            "trial_instructions": trial, "cost_pct": round(100.0 * (counts["with"] - counts["without"]) / trial, 3)}
+            "snapshots": int(sim_seconds // every_s), "base_seconds": BASE_SECONDS,
+            "instructions": {name: ev["Ir"] for name, ev in counts.items()}, "events": counts,
+            "trial_instructions": trial, "cost_pct": cost_pct,
+            "estimated_cycles": {name: estimated_cycles(ev) for name, ev in counts.items()},
+            "trial_cycles": cycles, "cycles_cost_pct": cycles_pct, "cycles_formula": ESTIMATED_CYCLES}
 
 
 def format_instructions(s: dict) -> str:
-    n = s["instructions"]
+    n, c = s["instructions"], s["estimated_cycles"]
     return (f"checkpoints of an in-process trial ({s['robots']} robots, {s['sim_seconds']:g} simulated s, a snapshot "
             f"every {s['every_s']:g} s: {s['snapshots']}), instructions under callgrind:\n"
             f"  with {n['with']:,}, without {n['without']:,}, a {s['base_seconds']:g} s trial {n['base']:,}\n"
             f"  cost {s['cost_pct']:+.3f}% of the trial's own {s['trial_instructions']:,} "
-            f"(without, less the {s['base_seconds']:g} s trial)")
+            f"(without, less the {s['base_seconds']:g} s trial)\n"
+            f"  estimated cycles ({s['cycles_formula']}, from the cache simulation): with {c['with']:,}, "
+            f"without {c['without']:,}\n"
+            f"  cost {s['cycles_cost_pct']:+.3f}% of the trial's own {s['trial_cycles']:,}")
 
 
 if __name__ == "__main__":   # one trial, for count_instructions: SECONDS SEED EVERY_S (0: none) OUT

@@ -32,12 +32,28 @@ def test_the_command_prints_json_and_refuses_the_other_benches_options():
 def test_an_instruction_count_is_read_from_callgrinds_log_and_the_fixed_cost_subtracted():
     log = "==61== Events    : Ir\n==61== Collected : 22693911250\n==61==\n==61== I   refs:      22,693,911,250\n"
     assert checkpoints.collected(log) == 22693911250
+    assert checkpoints.estimated_cycles(checkpoints.events(log)) == 22693911250   # no cache simulation
     with pytest.raises(checkpoints.CheckpointBenchError):
         checkpoints.collected("==61== no count here\n")
-    counts = {"warm-up": 9, "base": 1_000, "without": 101_000, "with": 101_500}
+    counts = {name: {"Ir": n} for name, n in {"warm-up": 9, "base": 1_000, "without": 101_000,
+                                                 "with": 101_500}.items()}
     summary = checkpoints.instruction_summary(counts, 1800.0, 600.0)
     assert summary["trial_instructions"] == 100_000 and summary["cost_pct"] == 0.5 and summary["snapshots"] == 3
     assert "cost +0.500% of the trial's own 100,000" in checkpoints.format_instructions(summary)
+
+
+def test_the_cache_simulation_weighs_misses_into_estimated_cycles():
+    log = ("==7== Events    : Ir Dr Dw I1mr D1mr D1mw ILmr DLmr DLmw\n"
+           "==7== Collected : 1000 300 100 10 20 5 1 2 1\n")
+    ev = checkpoints.events(log)
+    assert ev == {"Ir": 1000, "Dr": 300, "Dw": 100, "I1mr": 10, "D1mr": 20, "D1mw": 5, "ILmr": 1, "DLmr": 2,
+                  "DLmw": 1}
+    # 4 accesses went to memory, 31 were last-level hits, the other 1365 L1 hits
+    assert checkpoints.estimated_cycles(ev) == 1365 + 5 * 31 + 35 * 4
+    missing_more = dict(ev, DLmr=ev["DLmr"] + 100)   # the same instructions, 100 more data reads from memory
+    counts = {"base": {k: 0 for k in ev}, "without": ev, "with": missing_more}
+    summary = checkpoints.instruction_summary(counts, 1800.0, 600.0)
+    assert summary["cost_pct"] == 0.0 and summary["cycles_cost_pct"] > 0.0
 
 
 def test_instructions_is_only_for_checkpoints_and_takes_no_repeats():

@@ -64,9 +64,10 @@ def add_arguments(parser) -> None:
                              "7200), medians of --repeats (default 3) alternating pairs with and without, in %%; "
                              "the two must write the same result.json")
     parser.add_argument("--instructions", action="store_true",
-                        help="with --checkpoints: count the instructions of each trial under valgrind's callgrind "
-                             "instead of timing it (the same count on a busy machine; about 50 times slower, so "
-                             "--sim-seconds defaults to 1800), as a %% of the trial's own, less a 30 s trial's")
+                        help="with --checkpoints: count the instructions of each trial under valgrind's callgrind, "
+                             "with its cache simulation for an estimate of cycles, instead of timing it (the same "
+                             "counts on a busy machine; about 100 times slower, so --sim-seconds defaults to 1800), "
+                             "as a %% of the trial's own, less a 30 s trial's")
     engine = parser.add_argument_group("trials per hour (--engine)")
     engine.add_argument("--engine", action="store_true",
                         help="measure trials per hour through the trial engine against bare processes instead; "
