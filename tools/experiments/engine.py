@@ -113,7 +113,9 @@ class Engine:
             for future in as_completed(futures, loop=client.loop):
                 i = futures[future]
                 done(i, _collect(specs[i], future))
-        except BaseException:   # Ctrl-C or SIGTERM: nothing more starts; __exit__ stops what runs
+        except BaseException as stop:   # Ctrl-C or SIGTERM: nothing more starts; __exit__ stops what runs
+            if isinstance(stop, KeyboardInterrupt):   # a result in flight when it came is forgotten: expected
+                _quiet_dask(logging.CRITICAL)
             client.cancel(list(futures), force=True)
             raise
 
