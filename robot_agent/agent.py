@@ -13,10 +13,9 @@ from robot_agent.behaviours import DriveLimits, Laser, MotorState, approach
 from robot_agent.policies import Action, QLearning, RandomChoice, Static
 from robot_agent.routes import Lane, Route, lane_radius, route_map
 from world import protocol as wire
-from world.protocol.scenario import SINK, SOURCE, Scenario
+from world.protocol.scenario import LANE_ROUTES, SINK, SOURCE, Scenario
 
 CONTROLLERS = ("vc", "random", "static")
-LANE_ROUTES = ("circuit", "pickup")   # the navigation.route values that drive by a circuit's lane
 
 
 def actions_of(scenario: Scenario) -> list[Action]:
@@ -107,6 +106,8 @@ class Agent:
         return command, status
 
     def _lane(self, action: Action) -> Lane | None:
+        """The lane the current behaviour drives by (None: the shortest way). Under "pickup" it also notes the
+        source headed for, whose lane the next sink leg keeps: the agent's own memory of where it loaded."""
         if self._load_keeps_lane:
             if action.role == SOURCE:
                 self.last_source = action.beacon_id

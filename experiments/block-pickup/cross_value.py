@@ -19,8 +19,8 @@ from pathlib import Path
 
 from scipy import stats
 
+from tools.analysis.legs import deliveries_by_pickup
 from tools.experiments.trials import load_events
-from world.protocol.messages import ArrivalEvent
 
 PHASE, STABLE_START_S = "vacancy", 9000.0   # 6.2's stable period: after its 2.5 h convergence
 RUNS = ("paper-2026-12-22", "block-1.85-t20", "block-1.85-alpha-0.2", "block-ends", "block-pickup")
@@ -30,19 +30,13 @@ def split(trial: Path) -> tuple[float, float]:
     """(own deliveries, cross-deliveries), weighted per minute of the trial's stable period."""
     result = json.loads((trial / "result.json").read_text())
     high, minutes = result["high_circuit"], (result["spec"]["sim_seconds"] - STABLE_START_S) / 60
-    picked: dict[str, int] = {}
     own = cross = 0.0
-    for e in load_events(trial):
-        if not isinstance(e, ArrivalEvent):
-            continue
-        if not e.delivery:
-            picked[e.robot_id] = e.circuit
-        elif e.stamp_ns >= STABLE_START_S * 1e9 and e.robot_id in picked:
-            weight = (10.0 if e.circuit == high else 1.0) / minutes
-            if picked[e.robot_id] == e.circuit:
-                own += weight
-            else:
-                cross += weight
+    for picked, delivery in deliveries_by_pickup(load_events(trial), STABLE_START_S * 1e9):
+        weight = (10.0 if delivery.circuit == high else 1.0) / minutes
+        if picked == delivery.circuit:
+            own += weight
+        else:
+            cross += weight
     return own, cross
 
 

@@ -6,10 +6,10 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from tools.analysis.legs import deliveries_by_pickup
 from tools.experiments import stats
 from tools.experiments.allocation import load_calibration, state_mix
 from tools.experiments.trials import load_events
-from world.protocol.messages import ArrivalEvent
 
 PHASES = ("initial", "vacancy")
 GROUPS = ("vc", "random", "static")
@@ -43,14 +43,8 @@ def legs(run: Path, phase: str, group: str) -> Counter:
     counts: Counter = Counter()
     for trial in sorted((run / phase / group).glob("trial-*")):
         stable_ns = json.loads((trial / "result.json").read_text())["spec"]["stable_start"] * 1e9
-        picked: dict[str, int] = {}
-        for e in load_events(trial):
-            if not isinstance(e, ArrivalEvent):
-                continue
-            if not e.delivery:
-                picked[e.robot_id] = e.circuit
-            elif e.stamp_ns >= stable_ns and e.robot_id in picked:
-                counts[picked[e.robot_id], e.circuit] += 1
+        for picked, delivery in deliveries_by_pickup(load_events(trial), stable_ns):
+            counts[picked, delivery.circuit] += 1
     return counts
 
 

@@ -8,6 +8,7 @@ take as long and use the corridors alike; the paper's argument rests on that.
 from __future__ import annotations
 
 import statistics
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 from tools.analysis.states import NS_PER_S
@@ -88,6 +89,19 @@ def legs(events, states, scenario, start_s: float = 0.0, end_s: float | None = N
         elif inside:
             _count_corridors(report, message, last, circuit_of, corridor, driven)
     return report
+
+
+def deliveries_by_pickup(events: Iterable, start_ns: float = 0) -> Iterator[tuple[int, wire.ArrivalEvent]]:
+    """Each delivery from start_ns on, with the circuit of its robot's last pick-up: an own-circuit delivery when the
+    two circuits are the same, a cross-delivery when not (a delivery before the robot's first pick-up is left out)."""
+    picked: dict[str, int] = {}
+    for e in events:
+        if not isinstance(e, wire.ArrivalEvent):
+            continue
+        if not e.delivery:
+            picked[e.robot_id] = e.circuit
+        elif e.stamp_ns >= start_ns and e.robot_id in picked:
+            yield picked[e.robot_id], e
 
 
 def _count_corridors(report: LegReport, state: wire.WorldState, last, circuit_of, corridor, driven) -> None:

@@ -141,22 +141,19 @@ def count_instructions(sim_seconds: float, seed: int, every_s: float = CHECKPOIN
 
 
 def _start_callgrind(scratch: Path, name: str, seconds: float, seed: int, every_s: float | None) -> subprocess.Popen:
-    out = scratch / f"trial-{name}"   # result.json names its directory: the two compared share one name below
-    shutil.rmtree(out, ignore_errors=True)
     argv = ["valgrind", "--tool=callgrind", "--cache-sim=yes", f"--callgrind-out-file={scratch / name}.out",
             f"--log-file={scratch / name}.log", sys.executable, "-m", "tools.experiments.checkpoint_bench",
-            str(seconds), str(seed), str(every_s or 0), str(out)]
-    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL)
+            str(seconds), str(seed), str(every_s or 0), str(scratch / f"trial-{name}")]
+    with open(scratch / f"{name}.stderr", "w") as stderr:   # a file: two runs at once never block on a full pipe
+        return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=stderr, stdin=subprocess.DEVNULL)
 
 
 def _finish_callgrind(scratch: Path, name: str, process: subprocess.Popen) -> tuple[dict[str, int], bytes]:
-    _, stderr = process.communicate()
-    if process.returncode != 0:
-        last = (stderr.strip().splitlines() or ["(no output)"])[-1]
+    if process.wait() != 0:
+        last = ((scratch / f"{name}.stderr").read_text().strip().splitlines() or ["(no output)"])[-1]
         raise CheckpointBenchError(f"the {name} trial under valgrind exited {process.returncode}: {last}")
     result = json.loads((scratch / f"trial-{name}" / RESULT_FILE).read_text())
-    result["spec"].pop("out_dir", None)
+    result["spec"].pop("out_dir", None)   # each trial has its own directory, which result.json names
     return events((scratch / f"{name}.log").read_text()), json.dumps(result, sort_keys=True).encode()
 
 

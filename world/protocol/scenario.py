@@ -154,6 +154,7 @@ class Navigation:
 
 
 ROUTES = ("shortest", "circuit", "pickup")
+LANE_ROUTES = ("circuit", "pickup")   # the routes that drive by a circuit's lane (its corridor)
 
 
 @dataclass(frozen=True)
@@ -401,7 +402,7 @@ def _apply_layout(scenario: Scenario, table: dict) -> Scenario:
         if not 0 < layout.beacon_spacing < a.height - 2 * layout.corridor_width:
             raise ScenarioError(f"layout.beacon_spacing: must be in (0, {a.height - 2 * layout.corridor_width:g}) "
                                 f"(the block's end), got {layout.beacon_spacing:g}")
-        if scenario.navigation.route not in ("circuit", "pickup"):
+        if scenario.navigation.route not in LANE_ROUTES:
             raise ScenarioError('layout.beacons = "ends" needs navigation.route "circuit" or "pickup": by the shortest '
                                 'route a leg could take either corridor, and the circuits would share them')
     made = block_layout(a.width, a.height, layout)

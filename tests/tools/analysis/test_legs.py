@@ -1,7 +1,7 @@
 """Legs: times from arrival to arrival by (from, to) target, and the corridor each kind of leg drives along."""
 from __future__ import annotations
 
-from tools.analysis.legs import ABOVE, BELOW, corridor_finder, legs
+from tools.analysis.legs import ABOVE, BELOW, corridor_finder, deliveries_by_pickup, legs
 from tools.run.inproc import default_agents, run_inproc
 from world import protocol as wire
 from world.protocol.scenario import Scenario
@@ -68,3 +68,14 @@ def test_random_robots_keep_own_legs_in_their_corridor_and_change_circuit_round_
     up = ways[("change 2->1", ABOVE)] / (ways[("change 2->1", ABOVE)] + ways[("change 2->1", BELOW)])
     # mirrored, a change 1->2 below is a change 2->1 above; the old rule gave 0.61 against 0.14
     assert 0.15 < down < 0.85 and abs(down - up) < 0.2, ways
+
+
+def test_each_delivery_is_paired_with_its_robots_last_pick_up_by_hand():
+    events = [arrival(5, "r0", 2),                       # r0 picks up on circuit 2
+              arrival(8, "r1", 1),                       # r1 delivers before any pick-up: left out
+              arrival(10, "r0", 1),                      # a cross-delivery 2 -> 1, before the window
+              arrival(20, "r1", 0), arrival(30, "r1", 1),   # r1: own 1 -> 1
+              arrival(40, "r0", 3),                      # r0 still holds circuit 2's pick-up: own 2 -> 2
+              arrival(50, "r0", 0), arrival(60, "r0", 3)]   # r0: cross 1 -> 2
+    paired = [(picked, d.circuit, d.stamp_ns // S) for picked, d in deliveries_by_pickup(events, 15 * S)]
+    assert paired == [(1, 1, 30), (2, 2, 40), (1, 2, 60)]
