@@ -1,5 +1,10 @@
 """`vchain bench --checkpoints`: what an in-process trial's checkpoints cost (a snapshot every CHECKPOINT_EVERY_S
-simulated s, as every trial of the engine keeps), against the same trial without, alternating, same seed.
+simulated s, as every trial of the engine keeps), against the same trial without, same seed.
+
+The two trials of a pair run in turns in one process, a step of tools.run.inproc.STEP_TICKS ticks (about 20
+ms) each, which goes first swapped every turn, and each step is timed: the shared host's speed, which drifts by
+15% and more from one run to the next, is then the same for both to within a step, where whole runs one after the
+other differed by -23% to +45%. Both share the process's heap and caches, each disturbing the other alike.
 
 With --instructions, each trial runs in its own process under valgrind's callgrind with its cache simulation,
 which counts the instructions it executes and its simulated cache misses: the same counts on a busy shared machine
@@ -16,9 +21,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Generator
 from pathlib import Path
 
-from tools.experiments.trials import CHECKPOINT_EVERY_S, RESULT_FILE, TrialSpec, run_trial
+from tools.experiments.trials import CHECKPOINT_EVERY_S, RESULT_FILE, TrialSpec, run_trial, trial_steps
 
 ROBOTS = 6
 BASE_SECONDS = 30.0   # the short trial whose count is the fixed cost of a process: imports, set-up, files
@@ -39,33 +45,56 @@ def _spec(sim_seconds: float, seed: int, out: Path) -> TrialSpec:
                      bin_s=max(30.0, sim_seconds / 12))
 
 
-def _timed(spec: TrialSpec, every_s: float | None) -> tuple[float, float, bytes]:
-    wall, cpu = time.perf_counter(), time.process_time()
-    run_trial(spec, checkpoint_every_s=every_s)
-    return time.perf_counter() - wall, time.process_time() - cpu, (spec.out_dir / RESULT_FILE).read_bytes()
-
-
 def measure(sim_seconds: float, repeats: int, seed: int, every_s: float = CHECKPOINT_EVERY_S,
             say=lambda text: None) -> dict:
-    """Medians of `repeats` pairs (the order flipped each pair), and the cost in % of the trial without."""
+    """Medians of `repeats` pairs, each pair's two trials in turns (run_in_turns), and the cost in % of the trial
+    without."""
     runs: dict[str, list[tuple[float, float]]] = {"with": [], "without": []}
     scratch = Path(tempfile.mkdtemp(prefix="vchain-bench-checkpoints-"))
     try:
         results = set()
         run_trial(_spec(60.0, seed, scratch / "warm-up"), checkpoint_every_s=30.0)   # imports, numba's caches
         for i in range(repeats):
-            for mode in (("with", "without") if i % 2 == 0 else ("without", "with")):
-                spec = _spec(sim_seconds, seed, scratch / "trial")   # one directory: result.json names it
+            pair = {mode: _spec(sim_seconds, seed, scratch / mode) for mode in ("with", "without")}
+            for spec in pair.values():
                 shutil.rmtree(spec.out_dir, ignore_errors=True)
-                wall, cpu, result = _timed(spec, every_s if mode == "with" else None)
+            times = run_in_turns({"with": trial_steps(pair["with"], checkpoint_every_s=every_s),
+                                  "without": trial_steps(pair["without"], checkpoint_every_s=None)})
+            for mode, (wall, cpu) in times.items():
                 runs[mode].append((wall, cpu))
-                results.add(result)
-                say(f"pair {i + 1}/{repeats}, {mode} checkpoints: {wall:.2f} s wall, {cpu:.2f} s CPU")
+                results.add(comparable_result(pair[mode].out_dir))
+            say(f"pair {i + 1}/{repeats}: " + ", ".join(f"{mode} checkpoints {wall:.2f} s wall, {cpu:.2f} s CPU"
+                                                         for mode, (wall, cpu) in times.items()))
         if len(results) != 1:
             raise CheckpointBenchError("trials with and without checkpoints wrote different result.json")
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return _summary(runs, sim_seconds, every_s, repeats)
+
+
+def run_in_turns(trials: dict[str, Generator[object, None, object]]) -> dict[str, tuple[float, float]]:
+    """Run the trials (trial_steps generators) a step each in turn, the first of a turn swapped every turn, to
+    their ends; each one's wall and CPU seconds, the sums of its own steps'."""
+    times = {name: [0.0, 0.0] for name in trials}
+    running, turn = list(trials), 0
+    while running:
+        for name in (running[:] if turn % 2 == 0 else running[::-1]):   # a copy: an ended trial leaves it
+            wall, cpu = time.perf_counter(), time.process_time()
+            try:
+                next(trials[name])
+            except StopIteration:
+                running.remove(name)
+            times[name][0] += time.perf_counter() - wall
+            times[name][1] += time.process_time() - cpu
+        turn += 1
+    return {name: (wall, cpu) for name, (wall, cpu) in times.items()}
+
+
+def comparable_result(trial_dir: Path) -> bytes:
+    """A trial's result.json without the directory it names, as sorted JSON."""
+    result = json.loads((trial_dir / RESULT_FILE).read_text())
+    result["spec"].pop("out_dir", None)
+    return json.dumps(result, sort_keys=True).encode()
 
 
 def _summary(runs: dict, sim_seconds: float, every_s: float, repeats: int) -> dict:
@@ -88,8 +117,8 @@ def _summary(runs: dict, sim_seconds: float, every_s: float, repeats: int) -> di
 
 
 def paired_cost(runs: dict, k: int) -> tuple[float, float, float]:
-    """The cost in % as the geometric mean of the pairs' ratios, with its 95% t interval: a pair runs back to back,
-    so the machine's slow drifts cancel within it, and the interval says whether the pairs measured enough."""
+    """The cost in % as the geometric mean of the pairs' ratios, with its 95% t interval: a pair runs in turns,
+    so the machine's drifts cancel within it, and the interval says whether the pairs measured enough."""
     from scipy import stats
     logs = [math.log(w[k] / o[k]) for w, o in zip(runs["with"], runs["without"])]
     if len(logs) < 2:
@@ -102,7 +131,7 @@ def paired_cost(runs: dict, k: int) -> tuple[float, float, float]:
 
 def format_summary(s: dict) -> str:
     return (f"checkpoints of an in-process trial ({s['robots']} robots, {s['sim_seconds']:g} simulated s, a snapshot "
-            f"every {s['every_s']:g} s: {s['snapshots']}), medians of {s['repeats']} alternating pairs:\n"
+            f"every {s['every_s']:g} s: {s['snapshots']}), medians of {s['repeats']} pairs run in turns:\n"
             f"  wall  {s['wall_s_with']:.2f} s with, {s['wall_s_without']:.2f} s without: {s['cost_pct']:+.2f}%"
             f" (pairs: {', '.join(f'{p:+.2f}' for p in s['cost_pct_per_pair'])})\n"
             f"  CPU   {s['cpu_s_with']:.2f} s with, {s['cpu_s_without']:.2f} s without: {s['cpu_cost_pct']:+.2f}%\n"
@@ -152,9 +181,7 @@ def _finish_callgrind(scratch: Path, name: str, process: subprocess.Popen) -> tu
     if process.wait() != 0:
         last = ((scratch / f"{name}.stderr").read_text().strip().splitlines() or ["(no output)"])[-1]
         raise CheckpointBenchError(f"the {name} trial under valgrind exited {process.returncode}: {last}")
-    result = json.loads((scratch / f"trial-{name}" / RESULT_FILE).read_text())
-    result["spec"].pop("out_dir", None)   # each trial has its own directory, which result.json names
-    return events((scratch / f"{name}.log").read_text()), json.dumps(result, sort_keys=True).encode()
+    return events((scratch / f"{name}.log").read_text()), comparable_result(scratch / f"trial-{name}")
 
 
 def collected(log: str) -> int:

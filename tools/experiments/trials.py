@@ -31,6 +31,7 @@ import subprocess
 import sys
 import time
 import zlib
+from collections.abc import Generator
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
@@ -146,6 +147,15 @@ def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None, checkpoint: P
     `checkpoint_every_s` simulated seconds (None: never) into `checkpoint` (default: out_dir/checkpoint.pkl), and
     goes on from a snapshot found there that is of this spec and this code.
     """
+    from tools.run.inproc import drain
+
+    return drain(trial_steps(spec, record_as, checkpoint, checkpoint_every_s))
+
+
+def trial_steps(spec: TrialSpec, record_as: TrialSpec | None = None, checkpoint: Path | None = None,
+                checkpoint_every_s: float | None = CHECKPOINT_EVERY_S) -> Generator[None, None, dict]:
+    """run_trial as a generator that pauses every few ticks of an in-process trial (inproc_steps), so that two
+    trials can run in turns in one process; it returns the result record."""
     out = Path(spec.out_dir)
     checkpoint = Path(checkpoint) if checkpoint is not None else out / CHECKPOINT_FILE
     out.mkdir(parents=True, exist_ok=True)
@@ -157,7 +167,7 @@ def run_trial(spec: TrialSpec, record_as: TrialSpec | None = None, checkpoint: P
     scenario = _scenario(spec)
     if spec.transport == "inproc":
         plan = _CheckpointPlan(checkpoint, checkpoint_every_s, _trial_identity(record_as or spec, scenario))
-        payloads, avoidances, tallies = _run_inproc(spec, scenario, plan)
+        payloads, avoidances, tallies = yield from _inproc_steps(spec, scenario, plan)
     else:
         payloads, avoidances, tallies = _run_zenoh(spec)
     events = [wire.decode(p) for p in payloads]
@@ -225,8 +235,9 @@ def _resumable(plan: _CheckpointPlan) -> dict | None:
     return snapshot if isinstance(kept, dict) and kept.get("trial") == plan.identity else None
 
 
-def _run_inproc(spec: TrialSpec, scenario, plan: _CheckpointPlan) -> tuple[list[bytes], dict[str, int], Tallies]:
-    from tools.run.inproc import Checkpoints, run_inproc
+def _inproc_steps(spec: TrialSpec, scenario,
+                  plan: _CheckpointPlan) -> Generator[None, None, tuple[list[bytes], dict[str, int], Tallies]]:
+    from tools.run.inproc import Checkpoints, inproc_steps
 
     prefix = f"{wire.DEFAULT_NAMESPACE}/world/event/"
     resume = _resumable(plan)
@@ -244,8 +255,9 @@ def _run_inproc(spec: TrialSpec, scenario, plan: _CheckpointPlan) -> tuple[list[
         elif key.endswith("/status"):
             tallies.setdefault(msg.robot_id, []).append((msg.stamp_ns, msg.avoidances))
 
-    result = run_inproc(scenario, _agent_options(spec), spec.seed, spec.sim_seconds, on_message=on_message,
-                        distractions=distractions_of(spec), checkpoints=checkpoints, resume=resume)
+    result = yield from inproc_steps(scenario, _agent_options(spec), spec.seed, spec.sim_seconds,
+                                     on_message=on_message, distractions=distractions_of(spec),
+                                     checkpoints=checkpoints, resume=resume)
     avoidances = {rid: int(agent.tally.avoidances) for rid, agent in result.agents.items()}
     return payloads, avoidances, tallies
 

@@ -11,9 +11,10 @@ distractions' timetable and whatever the caller keeps along.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 from robot_agent.agent import Agent
 from robot_agent.checkpoint import agent_snapshot, restore_agent
@@ -27,6 +28,8 @@ from world.protocol.scenario import Scenario, from_dict
 from world.sim import World
 
 INPROC_SNAPSHOT_VERSION = 1
+STEP_TICKS = 100   # inproc_steps pauses this often: 10 simulated s, about 20 ms of a six-robot trial
+T = TypeVar("T")
 
 
 @dataclass
@@ -58,6 +61,27 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
     With `checkpoints` the run is snapshotted at tick boundaries (after on_tick); `resume`, a snapshot (read_snapshot),
     runs on from its tick with the same arguments the snapshotted run had: the messages from there on, the agents
     and the end are those of the run that was never stopped."""
+    return drain(inproc_steps(scenario, agent_options, seed, sim_seconds, namespace, sink, on_tick, on_message,
+                              distractions, checkpoints, resume))
+
+
+def drain(steps: Generator[None, None, T]) -> T:
+    """Run `steps` to its end; what it returns."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as end:
+            return end.value
+
+
+def inproc_steps(scenario: Scenario, agent_options: list[AgentOptions], seed: int, sim_seconds: float,
+                 namespace: str = wire.DEFAULT_NAMESPACE, sink: Callable[[str, bytes], None] | None = None,
+                 on_tick: Callable[[LockstepLoop], None] | None = None,
+                 on_message: Callable[[str, object], None] | None = None,
+                 distractions: tuple[Distraction, ...] = (), checkpoints: Checkpoints | None = None,
+                 resume: dict | None = None, ticks_a_step: int = STEP_TICKS) -> Generator[None, None, InprocResult]:
+    """run_inproc's trial as a generator that pauses every `ticks_a_step` ticks, so that a caller can run two
+    trials in turns (tools/experiments/checkpoint_bench.py times the two a step at a time); it returns the result."""
     run = _Run.resumed(scenario, agent_options, seed, sim_seconds, resume, distractions, namespace) if resume else \
         _Run.fresh(scenario, agent_options, seed, sim_seconds, distractions, namespace, checkpoints is not None)
     run.tap = _tap(sink, on_message)
@@ -75,6 +99,8 @@ def run_inproc(scenario: Scenario, agent_options: list[AgentOptions], seed: int,
                 on_tick(loop)
             if every is not None and loop.world.tick % every == 0 and loop.world.tick:   # none at the start
                 write_snapshot(checkpoints.path, run.snapshot(checkpoints.keep()), store)  # type: ignore[union-attr]
+            if loop.world.tick % ticks_a_step == 0:
+                yield
             pending = run.boundary()
     finally:
         if store is not None:

@@ -9,18 +9,33 @@ from tests.processes import assert_one_line_error, vchain
 from tools.experiments import checkpoint_bench as checkpoints
 
 
-def test_the_pairs_alternate_and_their_results_are_checked_to_be_the_same(monkeypatch):
+def test_a_pair_runs_in_turns_and_its_results_are_checked_to_be_the_same(monkeypatch):
     said: list[str] = []
     summary = checkpoints.measure(90.0, 2, seed=1, every_s=30.0, say=said.append)
-    assert [line.split(", ")[1].split(":")[0] for line in said] == \
-        ["with checkpoints", "without checkpoints", "without checkpoints", "with checkpoints"]
+    assert [line.split(":")[0] for line in said] == ["pair 1/2", "pair 2/2"]
+    assert all("with checkpoints" in line and "without checkpoints" in line for line in said)
     assert summary["snapshots"] == 3 and len(summary["cost_pct_per_pair"]) == 2
+    assert summary["wall_s_with"] > 0 and summary["wall_s_without"] > 0
     assert "a snapshot every 30 s: 3" in checkpoints.format_summary(summary)
 
-    real = checkpoints._timed
-    monkeypatch.setattr(checkpoints, "_timed", lambda spec, every: (*real(spec, every)[:2], str(every).encode()))
+    monkeypatch.setattr(checkpoints, "comparable_result", lambda trial_dir: trial_dir.name.encode())
     with pytest.raises(checkpoints.CheckpointBenchError):
         checkpoints.measure(30.0, 1, seed=1, every_s=10.0)
+
+
+def test_trials_in_turns_swap_who_goes_first_and_each_is_timed_to_its_end():
+    order: list[str] = []
+
+    def steps(name: str, count: int):
+        for _ in range(count):
+            order.append(name)
+            yield
+        order.append(f"{name} ends")
+        return name
+
+    times = checkpoints.run_in_turns({"a": steps("a", 3), "b": steps("b", 1)})
+    assert order == ["a", "b", "b ends", "a", "a", "a ends"]
+    assert set(times) == {"a", "b"} and all(wall >= 0 and cpu >= 0 for wall, cpu in times.values())
 
 
 def test_the_command_prints_json_and_refuses_the_other_benches_options():

@@ -61,8 +61,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--checkpoints", action="store_true",
                         help="measure what an in-process trial's checkpoints cost instead (a snapshot every 600 "
                              "simulated s, as the engine's trials keep): six learners over --sim-seconds (default "
-                             "7200), medians of --repeats (default 3) alternating pairs with and without, in %%; "
-                             "the two must write the same result.json")
+                             "7200), medians of --repeats (default 3) pairs with and without, in %%, the two trials of "
+                             "a pair run in turns in one process, 10 simulated s each, so that the machine's drifts "
+                             "cancel; the two must write the same result.json")
     parser.add_argument("--instructions", action="store_true",
                         help="with --checkpoints: count the instructions of each trial under valgrind's callgrind, "
                              "with its cache simulation for an estimate of cycles, instead of timing it (the same "
