@@ -79,6 +79,7 @@ def stubbed_edges(tmp_path):
         mp.setattr(engine.Engine, "run", _stop)         # a batch of trials
         mp.setattr(engine, "_connect", _stop)           # --scheduler: the engine connects when it opens
         mp.setattr(inproc, "run_inproc", _stop)   # also what bench runs: it imports it where it runs it
+        mp.setattr(inproc, "inproc_steps", _stop)   # an in-process trial's (run_trial's) steps
         mp.setattr(view, "start_server", _stop)
         mp.setattr(signal, "signal", lambda *_: None)
         mp.setattr(logging, "basicConfig", lambda **_: None)

@@ -79,15 +79,15 @@ def _snapshot_tick(path: Path) -> int:
 
 @pytest.fixture
 def resumes(monkeypatch) -> list:
-    """The tick each run_inproc call resumed from (None: from the start)."""
+    """The tick each in-process trial (inproc_steps, which run_trial runs) resumed from (None: from the start)."""
     seen: list = []
-    real = tools.run.inproc.run_inproc
+    real = tools.run.inproc.inproc_steps
 
     def spy(*args, resume=None, **kwargs):
         seen.append(None if resume is None else resume["loop"]["world"]["tick"])
         return real(*args, resume=resume, **kwargs)
 
-    monkeypatch.setattr(tools.run.inproc, "run_inproc", spy)
+    monkeypatch.setattr(tools.run.inproc, "inproc_steps", spy)
     return seen
 
 
