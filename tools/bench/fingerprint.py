@@ -28,13 +28,25 @@ def fingerprint(robots: int, controller: str, seed: int, sim_seconds: float) -> 
     return digest.hexdigest()[:16]
 
 
+def numpy_kernels() -> str:
+    """Which of numpy's compiled variants this machine runs for the float64 functions of the sensors: an AVX-512
+    machine runs other kernels than an AVX2 one, and the last bits of the readings, so the hashes, can differ."""
+    from numpy.lib.introspect import opt_func_info
+
+    found = opt_func_info(func_name="^(sin|cos|arctan2)$", signature="float64")
+    return ", ".join(f"{name} {current}" for name, signatures in sorted(found.items())
+                     for current in (v["current"] for v in signatures.values()))
+
+
 def main(names: list[str]) -> int:
-    """Print `name hash seconds` for each run (all, or those named), then the hashes as one JSON line."""
+    """Print numpy's kernels, `name hash seconds` for each run (all, or those named), then the hashes as one JSON
+    line."""
     unknown = set(names) - {run[0] for run in RUNS}
     if unknown:
         print(f"fingerprint: unknown run {', '.join(sorted(unknown))}; the runs are "
               f"{', '.join(run[0] for run in RUNS)}", file=sys.stderr)
         return 2
+    print(f"numpy kernels: {numpy_kernels()}", flush=True)
     out = {}
     for name, robots, controller, seed, seconds in RUNS:
         if names and name not in names:
