@@ -34,8 +34,8 @@ def numpy_kernels() -> str:
     from numpy.lib.introspect import opt_func_info
 
     found = opt_func_info(func_name="^(sin|cos|arctan2)$", signature="float64")
-    return ", ".join(f"{name} {current}" for name, signatures in sorted(found.items())
-                     for current in (v["current"] for v in signatures.values()))
+    return ", ".join(f"{name} {kernel['current']}" for name, signatures in sorted(found.items())
+                     for kernel in signatures.values())
 
 
 def main(names: list[str]) -> int:

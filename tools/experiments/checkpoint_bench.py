@@ -1,8 +1,8 @@
 """`vchain bench --checkpoints`: what an in-process trial's checkpoints cost (a snapshot every CHECKPOINT_EVERY_S
 simulated s, as every trial of the engine keeps), against the same trial without, same seed.
 
-The two trials of a pair run in turns in one process, a step of tools.run.inproc.STEP_TICKS ticks (about 20
-ms) each, which goes first swapped every turn, and each step is timed: the shared host's speed, which drifts by
+The two trials of a pair run in turns in one process, a step of tools.run.inproc.STEP_TICKS ticks (20 to
+30 ms) each, which goes first swapped every turn, and each step is timed: the shared host's speed, which drifts by
 15% and more from one run to the next, is then the same for both to within a step, where whole runs one after the
 other differed by -23% to +45%. Both share the process's heap and caches, each disturbing the other alike.
 

@@ -28,7 +28,7 @@ from world.protocol.scenario import Scenario, from_dict
 from world.sim import World
 
 INPROC_SNAPSHOT_VERSION = 1
-STEP_TICKS = 100   # inproc_steps pauses this often: 10 simulated s, about 20 ms of a six-robot trial
+STEP_TICKS = 100   # inproc_steps pauses this often: 10 simulated s, 20 to 30 ms of a six-robot trial here
 T = TypeVar("T")
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 
@@ -26,16 +27,19 @@ def test_a_pair_runs_in_turns_and_its_results_are_checked_to_be_the_same(monkeyp
 def test_trials_in_turns_swap_who_goes_first_and_each_is_timed_to_its_end():
     order: list[str] = []
 
-    def steps(name: str, count: int):
+    def steps(name: str, count: int, sleep_s: float = 0.0):
         for _ in range(count):
             order.append(name)
+            time.sleep(sleep_s)
             yield
         order.append(f"{name} ends")
         return name
 
-    times = checkpoints.run_in_turns({"a": steps("a", 3), "b": steps("b", 1)})
+    times = checkpoints.run_in_turns({"a": steps("a", 3, sleep_s=0.05), "b": steps("b", 1)})
     assert order == ["a", "b", "b ends", "a", "a", "a ends"]
     assert set(times) == {"a", "b"} and all(wall >= 0 and cpu >= 0 for wall, cpu in times.values())
+    # each trial is charged its own steps only: a's three sleeps, wall time that is not CPU time
+    assert times["a"][0] >= 0.15 > times["b"][0] and times["a"][1] < 0.1
 
 
 def test_the_command_prints_json_and_refuses_the_other_benches_options():
