@@ -66,6 +66,10 @@ def main(runs: list[str]) -> int:
                   f"{np.median(g):.1f} (IQR {np.percentile(g, 25):.1f} to {np.percentile(g, 75):.1f}), {len(g)} gaps")
         return 0
     for run in map(Path, runs):
+        tables = sorted((run / "initial" / "vc").glob("trial-*/qtables/*.json"))
+        every = table_gaps(np.array(json.loads(t.read_text())["q"]) for t in tables)
+        print(f"{run}: every 6.1 learner's final table ({len(tables)}): gap between its two sources or sinks, "
+              f"median {np.median(every):.1f} (IQR {np.percentile(every, 25):.1f} to {np.percentile(every, 75):.1f})")
         rows = gaps(run)
         smallest, medians, share = (np.array(c) for c in zip(*rows))
         rho = stats.spearmanr(smallest, share)

@@ -12,7 +12,7 @@ exactly what `change_time`, `change_share` and `change_extra` say.
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -201,7 +201,3 @@ def run_model_experiment(world: CongestionWorld, trials: int = 20, seed: int = 0
     claims = [c for name in ORDER for c in claims_for(name, data)]
     return {"data": data, "claims": claims}
 
-
-def with_avoidance_seconds(world: CongestionWorld, seconds: float) -> CongestionWorld:
-    """The same world with an avoidance costing `seconds`, and the base leg time keeping 3:3's 36 s a traversal."""
-    return replace(world, avoidance_s=seconds, leg_s=None)
