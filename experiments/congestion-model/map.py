@@ -20,7 +20,10 @@ import numpy as np
 from dask.distributed import as_completed
 from tqdm import tqdm
 
-from tools.experiments.congestion import CongestionWorld, run_model_experiment
+from tools.cli.args import Parser
+from tools.errors import InputError
+from tools.experiments.congestion import (PAPER_INTERFERENCE, PAPER_TRAVERSAL_S, CongestionWorld,
+                                          run_model_experiment)
 from tools.experiments.engine import Engine
 from tools.experiments.stats import describe
 from world.protocol.scenario import Scenario
@@ -76,7 +79,7 @@ def run_point(point: dict) -> dict:
 
 
 def parse(argv) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="the CSV table, a row per point")
     ap.add_argument("--avoidance-s", type=float, nargs="+", default=[3.0], help="time an avoidance costs (s)")
     ap.add_argument("--change-share", type=float, nargs="+", default=[1.0],
@@ -92,7 +95,19 @@ def parse(argv) -> argparse.Namespace:
     ap.add_argument("--resume", action="store_true", help="keep the CSV's rows and run only the missing points")
     ap.add_argument("--figure", type=Path, help="also draw the map (PNG) of the paper's gamma from the CSV's rows, "
                     "and beside it (NAME-claims.png) how often each claim holds at each gamma")
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    if args.trials < 2:
+        ap.error("--trials must be at least 2 (the claims are t-tests)")
+    if not all(0.0 <= x < PAPER_TRAVERSAL_S / PAPER_INTERFERENCE[3] for x in args.avoidance_s):
+        ap.error(f"--avoidance-s must be in [0, {PAPER_TRAVERSAL_S / PAPER_INTERFERENCE[3]:g}): a 3:3 leg is "
+                 f"{PAPER_TRAVERSAL_S:g} s with {PAPER_INTERFERENCE[3]:g} avoidances")
+    if not all(0.0 <= x <= 1.0 for x in args.change_share):
+        ap.error("--change-share must be in [0, 1]")
+    if not all(x > 0 for x in args.change_time) or not all(x >= 0 for x in args.change_extra):
+        ap.error("--change-time must be positive and --change-extra not negative")
+    if not all(0.0 <= g < 1.0 for g in args.gamma):
+        ap.error("--gamma must be in [0, 1)")
+    return args
 
 
 def main(argv=None) -> int:
@@ -112,12 +127,20 @@ def main(argv=None) -> int:
             plot(done, args.figure)
         return 0
     rows = list(done)
-    with Engine(jobs=args.jobs, scheduler=args.scheduler) as engine:   # the project's one executor: Dask
-        client = engine.start()
-        futures = client.map(run_point, todo, pure=False)
-        for future in tqdm(as_completed(futures, loop=client.loop), total=len(todo), desc="points", unit="point"):
-            rows.append(future.result())
-            write(args.out, rows)
+    try:
+        with Engine(jobs=args.jobs, scheduler=args.scheduler) as engine:   # the project's one executor: Dask
+            client = engine.start()
+            futures = client.map(run_point, todo, pure=False)
+            for future in tqdm(as_completed(futures, loop=client.loop), total=len(todo), desc="points",
+                               unit="point"):
+                rows.append(future.result())
+                write(args.out, rows)
+    except InputError as exc:
+        print(f"map.py: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"map.py: interrupted; {len(rows)} points are in {args.out} (run again with --resume)", file=sys.stderr)
+        return 130
     if args.figure:
         plot(rows, args.figure)
     return 0
