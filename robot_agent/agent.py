@@ -24,6 +24,12 @@ def actions_of(scenario: Scenario) -> list[Action]:
     return [Action(i, b.id, b.circuit, b.role) for i, b in enumerate(ordered)]
 
 
+def applicable(actions: list[Action], carrying: bool) -> list[int]:
+    """The indexes of the behaviours open to a robot: the sinks when it carries, else the sources."""
+    role = SINK if carrying else SOURCE
+    return [a.index for a in actions if a.role == role]
+
+
 def make_policy(controller: str, scenario: Scenario, rng: np.random.Generator, circuit: int = 1,
                 q: np.ndarray | None = None):
     actions = actions_of(scenario)
@@ -85,8 +91,7 @@ class Agent:
         self._behaviours: dict[tuple, str] = {}   # (action index, low-level behaviour) -> the command's behaviour text
 
     def applicable(self, carrying: bool) -> list[int]:
-        role = SINK if carrying else SOURCE
-        return [a.index for a in self.actions if a.role == role]
+        return applicable(self.actions, carrying)
 
     def step(self, obs: wire.Observation) -> tuple[wire.Command, wire.AgentStatus | None]:
         status = None

@@ -124,7 +124,7 @@ def main(argv=None) -> int:
     if not todo:
         print(f"{args.out}: all {len(points)} points are there")
         if args.figure:
-            plot(done, args.figure)
+            draw(done, args.figure)
         return 0
     rows = list(done)
     try:
@@ -142,8 +142,14 @@ def main(argv=None) -> int:
         print(f"map.py: interrupted; {len(rows)} points are in {args.out} (run again with --resume)", file=sys.stderr)
         return 130
     if args.figure:
-        plot(rows, args.figure)
+        draw(rows, args.figure)
     return 0
+
+
+def draw(rows: list[dict], path: Path) -> None:
+    """The map (PATH) and how often each claim holds (PATH's stem + "-claims")."""
+    plot(rows, path)
+    plot_claims(rows, path.with_name(path.stem + "-claims" + path.suffix))
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -152,7 +158,6 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    all_rows = rows
     rows = [r for r in rows if float(r["gamma"]) == 0.95 and int(float(r["seed"])) == 0]
     panels = sorted({(float(r["change_time"]), float(r["change_extra"])) for r in rows})
     xs = sorted({float(r["change_share"]) for r in rows})
@@ -189,7 +194,6 @@ def plot(rows: list[dict], path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    plot_claims(all_rows, path.with_name(path.stem + "-claims" + path.suffix))
 
 
 def plot_claims(rows: list[dict], path: Path) -> None:

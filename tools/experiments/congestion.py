@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_agent.agent import actions_of, make_policy
+from robot_agent.agent import actions_of, applicable, make_policy
 from tools.analysis.states import summarize
-from tools.experiments.experiments import ORDER, PHASES, choose_removal, durations
+from tools.experiments.experiments import ORDER, PHASES, choose_removal, durations, removal_rng, static_circuits
 from tools.experiments.stats import claims_for
 from tools.experiments.trials import greedy_circuit, greedy_policy, source_values, trial_seed
 from world import protocol as wire
@@ -97,40 +97,38 @@ def run_model_trial(spec: ModelTrial, world: CongestionWorld, scenario: Scenario
     start_q = {r.robot_id: np.array(r.policy.q) for r in robots}
     events: list = [wire.ValuesEvent(0, spec.values)]
     events += [wire.JoinEvent(0, r.robot_id, (0.0, 0.0, 0.0)) for r in robots]
+    open_to = {carrying: applicable(actions, carrying) for carrying in (False, True)}
     headed = {1: 0, 2: 0}
     agenda: list[tuple[float, int]] = []
     for i, robot in enumerate(robots):
-        heapq.heappush(agenda, (_depart(robot, actions, world, headed, rng, 0.0), i))
+        heapq.heappush(agenda, (_depart(robot, actions, open_to, world, headed, rng, 0.0), i))
     while agenda:
         now, i = heapq.heappop(agenda)
         if now > spec.sim_seconds:
             break
         robot = robots[i]
-        events.append(_arrive(robot, actions, spec.values, scenario.learning.punishment, headed, now))
-        heapq.heappush(agenda, (_depart(robot, actions, world, headed, rng, now), i))
+        events.append(_arrive(robot, open_to, spec.values, scenario.learning.punishment, headed, now))
+        heapq.heappush(agenda, (_depart(robot, actions, open_to, world, headed, rng, now), i))
     return _result(spec, events, robots, start_q, actions)
 
 
-def _applicable(actions, carrying: bool) -> list[int]:
-    role = "sink" if carrying else "source"
-    return [a.index for a in actions if a.role == role]
-
-
-def _depart(robot: _Robot, actions, world: CongestionWorld, headed: dict[int, int], rng, now: float) -> float:
+def _depart(robot: _Robot, actions, open_to: dict[bool, list[int]], world: CongestionWorld, headed: dict[int, int],
+            rng, now: float) -> float:
     """Choose the next target as the agent does at an arrival, and return when the robot reaches it."""
-    robot.action = actions[robot.policy.choose(int(robot.carrying), _applicable(actions, robot.carrying))]
+    robot.action = actions[robot.policy.choose(int(robot.carrying), open_to[robot.carrying])]
     headed[robot.action.circuit] += 1
     robot.avoidances, seconds = world.leg(robot.circuit, robot.action.circuit, headed, rng)
     return now + seconds
 
 
-def _arrive(robot: _Robot, actions, values, punishment: float, headed: dict[int, int], now: float):
+def _arrive(robot: _Robot, open_to: dict[bool, list[int]], values, punishment: float, headed: dict[int, int],
+            now: float):
     action = robot.action
     headed[action.circuit] -= 1
     reward = values[action.circuit - 1] - punishment * robot.avoidances
     state = int(robot.carrying)
     robot.carrying = action.role == "source"
-    robot.policy.update(state, action.index, reward, int(robot.carrying), _applicable(actions, robot.carrying))
+    robot.policy.update(state, action.index, reward, int(robot.carrying), open_to[robot.carrying])
     robot.circuit = action.circuit
     return wire.ArrivalEvent(int(now * NS_PER_S), robot.robot_id, action.beacon_id, action.circuit,
                              action.role == "sink", reward)
@@ -172,8 +170,7 @@ def phase_trials(name: str, trials: int, seed: int, earlier: dict[str, list[dict
         ids = list(src["spec"]["robot_ids"])
         values = tuple(src["values"])
         if phase.remove:
-            removed, _ = choose_removal(src, phase.remove, np.random.default_rng(
-                trial_seed(seed, f"{name}:removal", i)))
+            removed, _ = choose_removal(src, phase.remove, removal_rng(seed, phase, i))
             ids.remove(removed)
         if phase.swap_values:
             values = values[::-1]
@@ -182,8 +179,7 @@ def phase_trials(name: str, trials: int, seed: int, earlier: dict[str, list[dict
             if group == "vc":
                 kw["qtables"] = {r: np.array(src["qtables"][r]) for r in ids}
             elif group == "static":
-                high = 1 + int(np.argmax(values))
-                kw["circuits"] = tuple([high] * phase.static_high + [3 - high] * (len(ids) - phase.static_high))
+                kw["circuits"] = static_circuits(values, phase.static_high, len(ids))
             out.append(make(group, i, ids, **kw))
     return out
 

@@ -148,6 +148,18 @@ def choose_removal(result: dict, which: str, rng: np.random.Generator) -> tuple[
     return best, f"no robot was dedicated to the {which}-value circuit; removed the one whose Q prefers it most"
 
 
+def removal_rng(seed: int, phase: Phase, trial: int) -> np.random.Generator:
+    """What picks the robot that trial `trial` of `phase` starts without: one generator per phase and trial."""
+    return np.random.default_rng(trial_seed(seed, f"{phase.name}:removal", trial))
+
+
+def static_circuits(values, on_high: int, robots: int) -> tuple[int, ...]:
+    """A static group's circuits: `on_high` robots on the high-value circuit of `values`, the rest on the other."""
+    high = 1 + int(np.argmax(values))
+    low = 2 if high == 1 else 1
+    return tuple([high] * on_high + [low] * (robots - on_high))
+
+
 def build_specs(phase: Phase, options: ExperimentOptions) -> tuple[list[TrialSpec], dict]:
     d = durations(phase, options.time_scale)
     specs: list[TrialSpec] = []
@@ -172,8 +184,7 @@ def build_specs(phase: Phase, options: ExperimentOptions) -> tuple[list[TrialSpe
         values = list(src["values"])
         removed = None
         if phase.remove:
-            rng = np.random.default_rng(trial_seed(options.seed, f"{phase.name}:removal", i))
-            removed, why = choose_removal(src, phase.remove, rng)
+            removed, why = choose_removal(src, phase.remove, removal_rng(options.seed, phase, i))
             ids.remove(removed)
             notes["removals"][i] = {"robot": removed, "why": why}
         if phase.swap_values:
@@ -188,9 +199,7 @@ def build_specs(phase: Phase, options: ExperimentOptions) -> tuple[list[TrialSpe
             elif group == "random":
                 specs.append(_spec(phase, group, i, options, ids, d, **kw))
             else:
-                high = 1 + int(np.argmax(values))
-                low = 2 if high == 1 else 1
-                circuits = tuple([high] * phase.static_high + [low] * (len(ids) - phase.static_high))
+                circuits = static_circuits(values, phase.static_high, len(ids))
                 specs.append(_spec(phase, group, i, options, ids, d, circuits=circuits, **kw))
     return specs, notes
 

@@ -26,8 +26,8 @@ from tools.errors import InputError
 from tools.experiments import report, stats
 from tools.experiments.allocation import circuit_segments, share_on
 from tools.experiments.experiments import (ExperimentOptions, Phase, _say_failures, _spec, checked_scenario, durations,
-                                           initial_phase_meta, run_phases, source_trials)
-from tools.experiments.trials import load_result, trial_seed
+                                           initial_phase_meta, removal_rng, run_phases, source_trials)
+from tools.experiments.trials import load_result
 from world.protocol.scenario import scenario_path
 
 if TYPE_CHECKING:
@@ -112,8 +112,7 @@ def breakdown_specs(phase: Phase, options: ExperimentOptions) -> tuple[list, dic
     d = durations(phase, options.time_scale)
     specs, removals = [], {}
     for i, (src_dir, src) in enumerate(source_trials(phase, options)):
-        rng = np.random.default_rng(trial_seed(options.seed, f"{phase.name}:removal", i))
-        removed, why = choose_of_kind(src, phase.remove, kinds, rng)
+        removed, why = choose_of_kind(src, phase.remove, kinds, removal_rng(options.seed, phase, i))
         removals[i] = {"robot": removed, "why": why}
         ids = [r for r in src["spec"]["robot_ids"] if r != removed]
         kw = dict(values=tuple(src["values"]), removed=removed, source=str(src_dir))
